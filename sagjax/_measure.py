@@ -1,0 +1,318 @@
+"""`measure`: record -> photo -> estimator -> checks -> (uncertainty) -> result.
+
+float64: every computation runs inside `jax.enable_x64(True)`, a context
+manager, so the caller's global JAX settings are left exactly as they were.
+(A 40 m range with sub-millimetre geometry and a BFGS on sub-pixel curve
+positions lose digits in float32.)
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from . import _result as R
+from ._camera import camera_from_dict
+from ._imageio import ImageError, orient_camera, read_gray
+from ._paper import fit_paper
+from ._record import Record, RecordError, load_record, record_from_dict
+from ._refine import fit_refine
+
+METHODS = ("refine", "paper")
+UNCERTAINTY = ("none", "linear", "mcmc")
+MIN_CHORD_PX = 100.0
+# Status thresholds (see README "When sagjax refuses"): share of the curve
+# with a clear wire under it, and the rival share that makes a fit ambiguous.
+MIN_SUPPORT = 0.6
+RIVAL_MAX = 0.8
+
+
+class MeasureError(ValueError):
+    """The inputs cannot be measured (bad record, image, camera or option)."""
+
+
+def _as_record(record) -> Record:
+    if isinstance(record, Record):
+        return record
+    if isinstance(record, dict):
+        return record_from_dict(record)
+    if isinstance(record, (str, os.PathLike)):
+        return load_record(record)
+    raise MeasureError(f"record must be a Record, a dict or a path, got {type(record).__name__}")
+
+
+def prepare(record, image: np.ndarray | None = None):
+    """Validated (record, gray image float32 (H, W), camera dict in its grid)."""
+    rec = _as_record(record)
+    cam = dict(rec.camera)
+    if image is None:
+        gray, info = read_gray(rec.image_path, pixel_grid=rec.pixel_grid)
+        orientation, stored = info.exif_orientation, (info.stored_width, info.stored_height)
+    else:
+        gray = np.ascontiguousarray(image, np.float32)
+        if gray.ndim != 2:
+            raise MeasureError("image must be a 2-D grayscale array (H, W).")
+        orientation, stored = 1, (gray.shape[1], gray.shape[0])
+    H, W = gray.shape
+    size = (int(cam["width"]), int(cam["height"]))
+    cam_grid = cam.get("pixel_grid")
+    if (
+        rec.pixel_grid == "displayed"
+        and orientation != 1
+        and (cam_grid == "stored" or (size == stored and size != (W, H)))
+    ):
+        # Camera calibrated on the stored sensor grid, clicks on the displayed photo.
+        cam = orient_camera(cam, orientation)
+        size = (int(cam["width"]), int(cam["height"]))
+    if size != (W, H):
+        raise MeasureError(
+            f"{rec.name}: the camera is for {size[0]} x {size[1]} px but the image is {W} x {H} px. "
+            "Use the camera calibrated for this photo size (a resized photo needs scaled intrinsics)."
+        )
+    return rec, gray, cam
+
+
+def measure(
+    record,
+    *,
+    method: str = "refine",
+    model: str | None = None,
+    uncertainty: str = "none",
+    image: np.ndarray | None = None,
+    grid_ratio: np.ndarray | None = None,
+    paper_grid_a_per_m: np.ndarray | None = None,
+    mcmc_options: dict[str, Any] | None = None,
+    progress: bool = False,
+) -> R.Measurement:
+    """Measure the sag of one span.
+
+    **Arguments:**
+    - `record`: a `Record`, a record dict, or the path of a record JSON file.
+    - `method`: "refine" (default; continuous, differentiable) or "paper" (the
+      published grid search, parabola only).
+    - `model`: "catenary" (default for refine) or "parabola".
+    - `uncertainty`: "none", "linear" (GUM budget from JAX derivatives) or
+      "mcmc" (emcee posterior); refine only.
+    - `image`: optional grayscale array to use instead of reading the record's file.
+    - `grid_ratio`: sag/span ratios to search (both methods);
+      `paper_grid_a_per_m`: the paper's literal a grid (see `paper_a_grid`).
+
+    **Returns:** a `Measurement`; `sag_m` is None unless `status == "ok"`.
+
+    **Raises:** `RecordError`, `ImageError`, `CameraError` or `MeasureError`
+    for inputs that cannot be measured at all.
+    """
+    if method not in METHODS:
+        raise MeasureError(f"method must be one of {METHODS}, got {method!r}")
+    if model is None:
+        model = "parabola" if method == "paper" else "catenary"
+    if model not in ("catenary", "parabola"):
+        raise MeasureError(f"model must be 'catenary' or 'parabola', got {model!r}")
+    if method == "paper" and model != "parabola":
+        raise MeasureError(
+            "the paper's method fits a parabola only; use method='refine' for a catenary"
+        )
+    if uncertainty not in UNCERTAINTY:
+        raise MeasureError(f"uncertainty must be one of {UNCERTAINTY}, got {uncertainty!r}")
+    if method == "paper" and uncertainty != "none":
+        raise MeasureError("the paper's method has no uncertainty model; use method='refine'")
+
+    t0 = time.perf_counter()
+    rec, gray, cam_dict = prepare(record, image)
+    t_read = time.perf_counter() - t0
+    with jax.enable_x64(True):
+        camera = camera_from_dict(cam_dict)
+        if method == "paper":
+            res = _measure_paper(rec, gray, camera, grid_ratio, paper_grid_a_per_m)
+        else:
+            res = _measure_refine(rec, gray, camera, model, grid_ratio)
+            if uncertainty != "none" and res.status == R.OK:
+                from ._uncertainty import add_uncertainty
+
+                res = add_uncertainty(
+                    res,
+                    rec,
+                    gray,
+                    camera,
+                    kind=uncertainty,
+                    options=mcmc_options,
+                    progress=progress,
+                )
+    diag = dict(res.diagnostics)
+    diag.setdefault("timings_s", {})["read"] = t_read
+    diag["timings_s"]["total"] = time.perf_counter() - t0
+    diag["image_size_px"] = [int(gray.shape[1]), int(gray.shape[0])]
+    return _replace(res, diagnostics=diag, record=str(rec.source) if rec.source else rec.name)
+
+
+def _replace(m: R.Measurement, **kw) -> R.Measurement:
+    from dataclasses import replace
+
+    return replace(m, **kw)
+
+
+def _chord_check(rec: Record) -> str | None:
+    chord = float(np.linalg.norm(rec.ends_px[1] - rec.ends_px[0]))
+    if chord < MIN_CHORD_PX:
+        return (
+            f"the ends are only {chord:.0f} px apart (< {MIN_CHORD_PX:.0f} px): too little of the "
+            "wire to measure. Take the photo closer or zoom so the span fills the frame."
+        )
+    return None
+
+
+def _measure_paper(rec, gray, camera, grid_ratio, grid_a) -> R.Measurement:
+    short = _chord_check(rec)
+    fit = fit_paper(
+        gray, camera, rec.ends_px, rec.ranges_m, grid_ratio=grid_ratio, grid_a_per_m=grid_a
+    )
+    J = fit.grid_fitness
+    med = float(np.median(J))
+    mad = float(np.median(np.abs(J - med))) * 1.4826 + 1e-9
+    prominence = (fit.fitness - med) / mad
+    status, msg = R.OK, f"sag {fit.sag_m:.4g} m (paper's grid search, parabola)"
+    if short:
+        status, msg = R.TOO_SHORT, short
+    elif fit.fitness <= 0 or prominence < 6.0:
+        status, msg = (
+            R.NO_EVIDENCE,
+            (
+                "no wire evidence between the ends: the best candidate does not stand out from the "
+                f"others (prominence {prominence:.1f} robust sigmas). Check the clicks and the photo."
+            ),
+        )
+    elif fit.best_index in (0, len(J) - 1):
+        status, msg = (
+            R.AT_GRID_EDGE,
+            (
+                f"the best candidate lies on the edge of the searched grid (sag/span "
+                f"{fit.grid_ratio[fit.best_index]:.4f}); widen the grid."
+            ),
+        )
+    return R.Measurement(
+        status=status,
+        message=msg,
+        method="paper",
+        model="parabola",
+        sag_m=fit.sag_m if status == R.OK else None,
+        ends_px=fit.ends_px,
+        ends_px_clicked=np.asarray(rec.ends_px),
+        curve_px=fit.curve_px,
+        fitness=fit.fitness,
+        diagnostics={
+            "candidate_sag_m": fit.sag_m,
+            "sag_ratio": fit.sag_ratio,
+            "a_per_m": fit.a_per_m,
+            "prominence_sigmas": prominence,
+            "grid_size": len(J),
+            "grid_best_index": fit.best_index,
+            "n_columns": fit.n_columns,
+            "evidence_px": fit.evidence_px,
+            "profile": {"sag_ratio": fit.grid_ratio, "fitness": fit.grid_fitness},
+        },
+        fit=fit,
+    )
+
+
+def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
+    short = _chord_check(rec)
+    fit = fit_refine(
+        gray,
+        camera,
+        rec.ends_px,
+        rec.ranges_m,
+        model=model,
+        click_sigma_px=rec.click_sigma_px,
+        roll_deg=rec.roll_deg,
+        pitch_deg=rec.pitch_deg,
+        grid_ratio=grid_ratio,
+    )
+    st = fit.stations
+    sag = fit.summary["sag_m"]
+    status, msg = R.OK, f"sag {sag:.4g} m ({model}, refined)"
+    moved = np.linalg.norm(fit.ends_px - rec.ends_px, axis=1)
+    if short:
+        status, msg = R.TOO_SHORT, short
+    elif st.support_fraction < 0.2:
+        status, msg = (
+            R.NO_EVIDENCE,
+            (
+                f"no wire found along the fitted curve (clear ridge at {100 * st.support_fraction:.0f} % "
+                "of it). Check that the clicks are on the wire's attachment points and that the wire "
+                "is visible in the photo."
+            ),
+        )
+    elif st.support_fraction < MIN_SUPPORT:
+        status, msg = (
+            R.WEAK_EVIDENCE,
+            (
+                f"the wire is visible along only {100 * st.support_fraction:.0f} % of the fitted curve "
+                f"(need {100 * MIN_SUPPORT:.0f} %): occlusion, low contrast or a wrong curve. Retake "
+                "with the wire against the sky, or check the clicks."
+            ),
+        )
+    elif fit.rival_share >= RIVAL_MAX:
+        status, msg = (
+            R.AMBIGUOUS,
+            (
+                f"another curve through the ends fits {100 * fit.rival_share:.0f} % as well as the best: "
+                "a neighbouring conductor or clutter competes. Check the overlay picture."
+            ),
+        )
+    elif fit.grid_best == len(fit.grid_ratio) - 1:
+        status, msg = (
+            R.AT_GRID_EDGE,
+            "the best candidate is on the edge of the searched sag/span range",
+        )
+    return R.Measurement(
+        status=status,
+        message=msg,
+        method="refine",
+        model=model,
+        sag_m=sag if status == R.OK else None,
+        ends_px=fit.ends_px,
+        ends_px_clicked=np.asarray(rec.ends_px),
+        curve_px=fit.curve_px,
+        fitness=fit.fitness,
+        diagnostics={
+            "candidate_sag_m": sag,
+            "sag_ratio": sag / fit.summary["span_m"],
+            "k": fit.k,
+            "span_m": fit.summary["span_m"],
+            "height_difference_m": fit.summary["height_difference_m"],
+            "fitness_seed": fit.fitness_seed,
+            "iterations": fit.iterations,
+            "solver_results": fit.solver_results,
+            "end_shift_px": moved,
+            "support_fraction": st.support_fraction,
+            "wire_residual_rms_px": st.residual_rms_px,
+            "peak_snr_median": st.peak_snr_median,
+            "rival_share": fit.rival_share,
+            "evidence_px": fit.evidence_px,
+            "reduction": fit.summary["reduction"],
+            "timings_s": dict(fit.timings_s),
+            "profile": {"sag_ratio": fit.grid_ratio, "fitness": fit.grid_fitness},
+        },
+        fit=fit,
+    )
+
+
+def measure_many(paths, **kw):
+    """Measure several records; a failing record yields an error result, not an exception."""
+    out = []
+    for p in paths:
+        try:
+            out.append(measure(p, **kw))
+        except (RecordError, ImageError, MeasureError, ValueError) as e:
+            out.append(
+                R.error_result(str(e), kw.get("method", "refine"), kw.get("model") or "", str(p))
+            )
+    return out
+
+
+__all__ = ["measure", "measure_many", "prepare", "MeasureError", "Path"]

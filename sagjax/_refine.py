@@ -1,0 +1,463 @@
+"""The project's default estimator: a smoothed, differentiable fitness refined
+continuously with optimistix (METHOD.md section 5).
+
+Data flow (coarse to fine):
+
+1. A reduced copy of the photo (about 1000 px across) and its ridge map.
+2. A grid over the sag/span ratio with the clicked ends fixed: the best
+   candidate, and any rival local maximum that fits nearly as well.
+3. BFGS on the reduced map over the curve parameter k and small offsets of
+   both ends (bounded by +-3 click sigmas through a tanh, and penalised by the
+   click prior, so an end can slide onto the wire but not jump to another).
+4. The ridge map at full resolution, only on the tiles of a narrow band around
+   that curve, at two scales (2 px, then 1.2 px): BFGS again at each.
+5. Stations along the final curve: the sub-pixel ridge peak across the wire,
+   which gives the support fraction (how much of the curve the evidence
+   covers) and the wire-localisation residuals used for the uncertainty.
+
+The fitness is the arc-length-weighted mean of the bilinearly sampled ridge
+response along the projected curve, so curves of different image lengths
+compare fairly. It is written once (`curve_fitness`) and used by the grid,
+the refinement and the uncertainty code.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import partial
+
+import cv2
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from . import _evidence as ev
+from ._camera import Camera
+from ._geometry import image_curve_px, k_from_sag_ratio, span_summary
+
+# Scales (px) of the full-resolution ridge maps, coarse to fine. 1.2 px
+# matches a sub-pixel wire blurred by a typical phone PSF (0.6-1.5 px).
+FINE_SIGMAS_PX = (2.0, 1.2)
+COARSE_SIGMA_PX = 1.0  # on the reduced image
+COARSE_TARGET_PX = 1000  # reduced image's longer side
+GRID_RATIO = np.linspace(0.0, 0.3, 601)
+# Weight of the evidence against the click prior: losing all the fitness costs
+# as much as moving one end by sqrt(2 * 50) = 10 click sigmas.
+EVIDENCE_WEIGHT = 50.0
+END_BOUND_SIGMAS = 3.0
+RIVAL_RATIO = 0.8  # a rival local maximum above this share of the best is a doubt
+STATION_SPACING_PX = 8.0
+PROFILE_HALF_PX = 8.0
+PROFILE_STEP_PX = 0.25
+MAX_STATIONS = 512
+
+
+def _pow2_at_least(n: float, lo: int = 256, hi: int = 16384) -> int:
+    return int(min(max(1 << int(math.ceil(math.log2(max(n, 1)))), lo), hi))
+
+
+def n_samples_for(width_px: int, height_px: int) -> int:
+    """Samples along a curve: depends on the image size only (no per-record
+    recompilation), at most ~0.7 px apart for any curve inside the image."""
+    return _pow2_at_least(1.5 * (width_px + height_px) / 0.7)
+
+
+# ----------------------------------------------------------------------------
+# The fitness, written once.
+
+
+class Maps(eqx.Module):
+    """Evidence to sample: a dense reduced map or a tiled full-resolution one."""
+
+    dense: jax.Array | None
+    scale: float  # full px per dense px
+    index: jax.Array | None
+    tiles: jax.Array | None
+
+    def sample(self, pts_px):
+        if self.dense is not None:
+            return ev.sample_dense(self.dense, (pts_px + 0.5) / self.scale - 0.5)
+        return ev.sample_tiled(self.index, self.tiles, pts_px)
+
+
+def dense_maps(response: np.ndarray, scale: float) -> Maps:
+    return Maps(jnp.asarray(response), float(scale), None, None)
+
+
+def tiled_maps(tm: ev.TiledMap) -> Maps:
+    index, tiles = tm.arrays()
+    return Maps(None, 1.0, index, tiles)
+
+
+def curve_fitness(maps: Maps, pts_px: jax.Array) -> jax.Array:
+    """Arc-length-weighted mean evidence along a polyline (N x 2, full px)."""
+    vals = maps.sample(pts_px)
+    seg = jnp.linalg.norm(jnp.diff(pts_px, axis=0), axis=1)
+    w = jnp.concatenate([seg[:1], seg[1:] + seg[:-1], seg[-1:]]) * 0.5
+    return jnp.sum(vals * w) / jnp.maximum(jnp.sum(w), 1e-9)
+
+
+_fitness_jit = jax.jit(curve_fitness)
+
+
+class Span(eqx.Module):
+    """Inputs that fix the curve's image apart from k: clicks, ranges, levelling."""
+
+    ends_px: jax.Array
+    ranges_m: jax.Array
+    roll_deg: jax.Array
+    pitch_deg: jax.Array
+
+
+@partial(jax.jit, static_argnames=("model", "n"))
+def span_curve(model: str, camera: Camera, span: Span, k, n: int):
+    t = jnp.linspace(0.0, 1.0, n)
+    return image_curve_px(
+        model, camera, span.ends_px, span.ranges_m, k, t, span.roll_deg, span.pitch_deg
+    )
+
+
+@partial(jax.jit, static_argnames=("model", "n"))
+def grid_fitness(model: str, camera: Camera, span: Span, maps: Maps, k_values, n: int):
+    """Fitness of each k with the ends as given (vectorised over k)."""
+    return jax.vmap(lambda k: curve_fitness(maps, span_curve(model, camera, span, k, n)))(k_values)
+
+
+# ----------------------------------------------------------------------------
+# Continuous refinement.
+
+
+class RefineOut(eqx.Module):
+    k: jax.Array
+    ends_px: jax.Array
+    fitness: jax.Array
+    fitness_seed: jax.Array
+    steps: jax.Array
+    result: optx.RESULTS
+
+
+@partial(jax.jit, static_argnames=("model", "n", "max_steps"))
+def refine(
+    model: str,
+    camera: Camera,
+    span: Span,
+    maps: Maps,
+    k0,
+    ends_clicked,
+    click_sigma_px,
+    k_per_px,
+    n: int,
+    max_steps: int = 128,
+):
+    """BFGS over (k, end offsets) from the seed `span.ends_px`, k0.
+
+    Offsets are measured from the clicked ends (`ends_clicked`): the click
+    prior and the tanh bound always refer to what the operator clicked.
+    `k_per_px` scales the k step so one unit moves mid-span about 1 px.
+    """
+    bound = END_BOUND_SIGMAS * click_sigma_px
+    off0 = span.ends_px - ends_clicked
+    # Inverse of the tanh bound for the seed offsets (clipped inside the bound).
+    u_off0 = bound * jnp.arctanh(jnp.clip(off0 / bound, -0.999, 0.999))
+
+    def unpack(u):
+        k = jnp.maximum(k0 + u[0] * k_per_px, 0.0)
+        off = bound * jnp.tanh(u[1:].reshape(2, 2) / bound)
+        return k, off
+
+    def fitness_of(u):
+        k, off = unpack(u)
+        s = eqx.tree_at(lambda s: s.ends_px, span, ends_clicked + off)
+        return curve_fitness(maps, span_curve(model, camera, s, k, n))
+
+    u0 = jnp.concatenate([jnp.zeros(1), u_off0.ravel()])
+    J0 = fitness_of(u0)
+    scale = EVIDENCE_WEIGHT / jnp.maximum(J0, 1e-6)
+
+    def loss(u, _):
+        _, off = unpack(u)
+        return -scale * fitness_of(u) + 0.5 * jnp.sum((off / click_sigma_px) ** 2)
+
+    solver = optx.BFGS(rtol=1e-7, atol=1e-7)
+    sol = optx.minimise(loss, solver, u0, max_steps=max_steps, throw=False)
+    J1 = fitness_of(sol.value)
+    # Never return something worse than the seed.
+    better = J1 >= J0
+    u = jnp.where(better, sol.value, u0)
+    k, off = unpack(u)
+    return RefineOut(
+        k=k,
+        ends_px=ends_clicked + off,
+        fitness=jnp.maximum(J1, J0),
+        fitness_seed=J0,
+        steps=sol.stats["num_steps"],
+        result=sol.result,
+    )
+
+
+# ----------------------------------------------------------------------------
+# Stations: the wire across the fitted curve.
+
+
+@partial(jax.jit, static_argnames=("n_offsets",))
+def station_profiles(maps: Maps, pts_px, normals, n_offsets: int):
+    offs = jnp.linspace(-PROFILE_HALF_PX, PROFILE_HALF_PX, n_offsets)
+    q = pts_px[:, None, :] + offs[None, :, None] * normals[:, None, :]
+    vals = maps.sample(q.reshape(-1, 2)).reshape(q.shape[:2])
+    return offs, vals
+
+
+def stations_along(curve_px: np.ndarray, spacing_px: float = STATION_SPACING_PX, max_n: int = 512):
+    max_n = min(max_n, MAX_STATIONS)
+    """Evenly spaced (in image arc length) points and unit normals of a curve."""
+    seg = np.linalg.norm(np.diff(curve_px, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    L = s[-1]
+    n = int(np.clip(L // spacing_px, 8, max_n))
+    # Skip the last 3 % at each end: insulators and clamps live there.
+    si = np.linspace(0.03 * L, 0.97 * L, n)
+    x = np.interp(si, s, curve_px[:, 0])
+    y = np.interp(si, s, curve_px[:, 1])
+    tx = np.gradient(x)
+    ty = np.gradient(y)
+    nrm = np.hypot(tx, ty)
+    normals = np.stack([-ty / nrm, tx / nrm], axis=1)
+    return np.stack([x, y], axis=1), normals, si / L
+
+
+@dataclass(frozen=True)
+class StationReport:
+    offsets_px: np.ndarray  # sub-pixel peak offset across the curve (NaN: no peak)
+    supported: np.ndarray  # bool per station
+    support_fraction: float
+    residual_rms_px: float  # RMS offset of supported stations
+    peak_snr_median: float
+    points_px: np.ndarray
+    normals: np.ndarray
+    t_frac: np.ndarray
+
+
+def analyse_stations(maps: Maps, curve_px: np.ndarray, snr_min: float = 5.0) -> StationReport:
+    pts, normals, tf = stations_along(curve_px)
+    n_off = int(round(2 * PROFILE_HALF_PX / PROFILE_STEP_PX)) + 1
+    # Pad to a fixed count so jit traces once per process, not per record.
+    m = len(pts)
+    pad = MAX_STATIONS - m
+    offs, prof = station_profiles(
+        maps,
+        jnp.asarray(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
+        jnp.asarray(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
+        n_off,
+    )
+    offs, prof = np.asarray(offs), np.asarray(prof)[:m]
+    far = np.abs(offs) >= 4.0
+    bg = prof[:, far]
+    bg_med = float(np.median(bg))
+    bg_mad = float(np.median(np.abs(bg - bg_med))) * 1.4826 + 1e-6
+    near = np.abs(offs) <= 2.0
+    sub = np.where(near[None, :], prof, -np.inf)
+    j = np.argmax(sub, axis=1)
+    peak = prof[np.arange(len(j)), j]
+    # Parabolic sub-pixel interpolation of the peak.
+    jl, jr = np.clip(j - 1, 0, len(offs) - 1), np.clip(j + 1, 0, len(offs) - 1)
+    yl, yr = prof[np.arange(len(j)), jl], prof[np.arange(len(j)), jr]
+    den = yl - 2 * peak + yr
+    frac = np.where(np.abs(den) > 1e-12, 0.5 * (yl - yr) / den, 0.0)
+    off = offs[j] + np.clip(frac, -0.5, 0.5) * PROFILE_STEP_PX
+    snr = (peak - bg_med) / bg_mad
+    # A station supports the curve where a clear ridge peaks near it that is
+    # also the strongest thing in its own profile (else clutter beside it).
+    local_max = peak >= np.max(prof, axis=1) - 1e-9
+    supported = (snr >= snr_min) & local_max & (np.abs(off) <= 1.5)
+    off = np.where(supported, off, np.nan)
+    rms = float(np.sqrt(np.nanmean(off**2))) if supported.any() else float("nan")
+    return StationReport(
+        offsets_px=off,
+        supported=supported,
+        support_fraction=float(supported.mean()),
+        residual_rms_px=rms,
+        peak_snr_median=float(np.median(snr)),
+        points_px=pts,
+        normals=normals,
+        t_frac=tf,
+    )
+
+
+# ----------------------------------------------------------------------------
+# The whole coarse-to-fine fit.
+
+
+@dataclass(frozen=True)
+class RefineFit:
+    model: str
+    k: float
+    ends_px: np.ndarray
+    curve_px: np.ndarray
+    fitness: float
+    fitness_seed: float
+    grid_ratio: np.ndarray
+    grid_fitness: np.ndarray
+    grid_best: int
+    rival_share: float  # best rival local max / best (0 if none)
+    iterations: list[int]
+    solver_results: list[str]
+    stations: StationReport
+    summary: dict[str, float]
+    evidence_px: int
+    timings_s: dict[str, float]
+    fine_maps: Maps
+
+
+def _reduce(gray: np.ndarray) -> tuple[np.ndarray, float]:
+    H, W = gray.shape
+    f = max(1, int(math.ceil(max(H, W) / COARSE_TARGET_PX)))
+    if f == 1:
+        return gray, 1.0
+    small = cv2.resize(gray, (W // f, H // f), interpolation=cv2.INTER_AREA)
+    return small, float(f)
+
+
+def _rival_share(grid_ratio, J, best, min_sep_ratio):
+    """Highest local maximum of J farther than `min_sep_ratio` from the best, / J[best]."""
+    if J[best] <= 0:
+        return 0.0
+    interior = (J[1:-1] >= J[:-2]) & (J[1:-1] >= J[2:])
+    peaks = np.flatnonzero(interior) + 1
+    if J[0] > J[1]:
+        peaks = np.append(peaks, 0)
+    if J[-1] > J[-2]:
+        peaks = np.append(peaks, len(J) - 1)
+    far = peaks[np.abs(grid_ratio[peaks] - grid_ratio[best]) > min_sep_ratio]
+    if len(far) == 0:
+        return 0.0
+    return float(J[far].max() / J[best])
+
+
+def fit_refine(
+    gray: np.ndarray,
+    camera: Camera,
+    ends_px: np.ndarray,
+    ranges_m: np.ndarray,
+    *,
+    model: str = "catenary",
+    click_sigma_px: float = 2.0,
+    roll_deg: float = 0.0,
+    pitch_deg: float = 0.0,
+    grid_ratio: np.ndarray | None = None,
+) -> RefineFit:
+    """Coarse-to-fine fit (module docstring). Call inside `jax.enable_x64(True)`."""
+    import time
+
+    tick = time.perf_counter()
+    timings: dict[str, float] = {}
+    H, W = gray.shape
+    n = n_samples_for(W, H)
+    span = Span(
+        jnp.asarray(ends_px, jnp.float64),
+        jnp.asarray(ranges_m, jnp.float64),
+        jnp.asarray(roll_deg, jnp.float64),
+        jnp.asarray(pitch_deg, jnp.float64),
+    )
+    ends_clicked = span.ends_px
+    sigma = jnp.asarray(click_sigma_px, jnp.float64)
+    summ = span_summary(
+        model, camera, span.ends_px, span.ranges_m, 0.0, span.roll_deg, span.pitch_deg
+    )
+    q = float(summ["height_difference_m"] / summ["span_m"])
+
+    # 1-2. reduced map and grid.
+    small, f = _reduce(gray)
+    coarse = dense_maps(ev.ridge_response(small, COARSE_SIGMA_PX), f)
+    timings["coarse_evidence"] = time.perf_counter() - tick
+    ratios = GRID_RATIO if grid_ratio is None else np.asarray(grid_ratio)
+    k_grid = k_from_sag_ratio(model, ratios, q)
+    chord_px = float(np.linalg.norm(ends_px[1] - ends_px[0]))
+    k_per_px = 8.0 / max(chord_px, 1.0)
+    # The reduced map needs only ~1 sample per reduced pixel.
+    n_coarse = n_samples_for(int(W / f), int(H / f))
+    J = np.asarray(grid_fitness(model, camera, span, coarse, jnp.asarray(k_grid), n_coarse))
+    best = int(np.argmax(J))
+    # Rivals must differ by more than ~3 reduced pixels at mid-span.
+    rival = _rival_share(ratios, J, best, 3.0 * f / max(chord_px, 1.0))
+    timings["grid"] = time.perf_counter() - tick - sum(timings.values())
+
+    iters, codes = [], []
+
+    def run(maps, span_seed, k_seed, n_pts):
+        out = refine(model, camera, span_seed, maps, k_seed, ends_clicked, sigma, k_per_px, n_pts)
+        iters.append(int(out.steps))
+        codes.append(_result_name(out.result))
+        return out
+
+    # 3. refine on the reduced map.
+    out = run(coarse, span, jnp.asarray(k_grid[best]), n_coarse)
+    fitness_seed_coarse = float(out.fitness_seed)
+    timings["coarse_refine"] = time.perf_counter() - tick - sum(timings.values())
+
+    # 4. full-resolution band, two scales.
+    seed_span = eqx.tree_at(lambda s: s.ends_px, span, out.ends_px)
+    seed_curve = np.asarray(span_curve(model, camera, seed_span, out.k, n))
+    band = 2.0 * f + 10.0
+    keys = ev.tiles_near_points(seed_curve, band, (H, W))
+    ny, nx = -(-H // ev.TILE_PX), -(-W // ev.TILE_PX)
+    min_slots = 4 * (nx + ny)
+    fine = None
+    for s_px in FINE_SIGMAS_PX:
+        t0 = time.perf_counter()
+        tm = ev.build_tiled_map(
+            gray,
+            keys,
+            partial(ev.ridge_response, sigma_px=s_px),
+            ev.ridge_margin_px(s_px),
+            min_slots=min_slots,
+        )
+        fine = tiled_maps(tm)
+        timings[f"fine_evidence_{s_px:g}px"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        out = run(fine, seed_span, out.k, n)
+        seed_span = eqx.tree_at(lambda s: s.ends_px, span, out.ends_px)
+        timings[f"fine_refine_{s_px:g}px"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    curve = np.asarray(span_curve(model, camera, seed_span, out.k, n))
+    # "Before" = the grid's best curve through the clicked ends, on the same map
+    # as "after", so the two numbers compare.
+    grid_seed = span_curve(model, camera, span, jnp.asarray(k_grid[best]), n)
+    J_seed_fine = float(_fitness_jit(fine, grid_seed))
+    stations = analyse_stations(fine, curve)
+    summary = {
+        k: float(v)
+        for k, v in span_summary(
+            model, camera, seed_span.ends_px, span.ranges_m, out.k, span.roll_deg, span.pitch_deg
+        ).items()
+    }
+    timings["stations"] = time.perf_counter() - t0
+    return RefineFit(
+        model=model,
+        k=float(out.k),
+        ends_px=np.asarray(out.ends_px),
+        curve_px=curve,
+        fitness=float(out.fitness),
+        fitness_seed=float(J_seed_fine),
+        grid_ratio=ratios,
+        grid_fitness=J,
+        grid_best=best,
+        rival_share=rival,
+        iterations=iters,
+        solver_results=codes,
+        stations=stations,
+        summary=summary | {"coarse_fitness_seed": fitness_seed_coarse, "reduction": f},
+        evidence_px=tm.covered_px,
+        timings_s=timings,
+        fine_maps=fine,
+    )
+
+
+def _result_name(result: optx.RESULTS) -> str:
+    for name in ("successful", "max_steps_reached", "nonlinear_divergence"):
+        if result == getattr(optx.RESULTS, name, None):
+            return name
+    return "other"

@@ -1,0 +1,98 @@
+"""The result of one measurement, as data."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+# Status values. "ok" is the only one with a sag number a crew may use.
+OK = "ok"
+NO_EVIDENCE = "no_evidence"  # no wire between the ends
+WEAK_EVIDENCE = "partial_evidence"  # wire found along too little of the curve
+AMBIGUOUS = "ambiguous"  # a rival curve fits nearly as well
+AT_GRID_EDGE = "at_grid_edge"  # best candidate on the search boundary
+TOO_SHORT = "span_too_short"  # the ends are too few pixels apart
+UNCERTAIN = "uncertainty_unreliable"  # sampler / linearisation failed its checks
+ERROR = "error"  # the record could not be processed at all
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What `sagjax.measure` returns.
+
+    `sag_m` is None unless `status == "ok"`: a photo that does not support an
+    answer gets a reason, not a number (the best candidate's sag is kept in
+    `diagnostics["candidate_sag_m"]` for research use).
+    """
+
+    status: str
+    message: str
+    method: str
+    model: str
+    sag_m: float | None
+    ends_px: np.ndarray  # (2, 2) ends used by the final curve (refined for "refine")
+    ends_px_clicked: np.ndarray  # (2, 2) as given
+    curve_px: np.ndarray  # (N, 2) fitted centreline, x/y
+    fitness: float
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+    sag_std_m: float | None = None
+    interval_95_m: tuple[float, float] | None = None
+    budget: list[dict[str, Any]] | None = None
+    uncertainty: dict[str, Any] | None = None
+    record: str | None = None
+    # The estimator's full internal state (maps, stations) for plots and the
+    # uncertainty code; not part of the JSON output.
+    fit: Any = field(default=None, repr=False, compare=False)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == OK
+
+    def to_dict(self, curve_points: int | None = 200) -> dict[str, Any]:
+        """JSON-ready dict; `curve_px` is thinned to `curve_points` points."""
+        d = {f: getattr(self, f) for f in self.__dataclass_fields__ if f != "fit"}
+        d["diagnostics"] = {k: v for k, v in self.diagnostics.items() if not k.startswith("_")}
+        curve = np.asarray(self.curve_px)
+        if curve_points and len(curve) > curve_points:
+            idx = np.unique(np.linspace(0, len(curve) - 1, curve_points).round().astype(int))
+            curve = curve[idx]
+        d["curve_px"] = curve
+        return _jsonable(d)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if np.isfinite(v) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if hasattr(x, "item") and getattr(x, "shape", None) == ():
+        return _jsonable(x.item())
+    return x
+
+
+def error_result(message: str, method: str = "", model: str = "", record: str | None = None):
+    """The result object for a record that could not be processed."""
+    nan2 = np.full((2, 2), np.nan)
+    return Measurement(
+        status=ERROR,
+        message=message,
+        method=method,
+        model=model,
+        sag_m=None,
+        ends_px=nan2,
+        ends_px_clicked=nan2,
+        curve_px=np.zeros((0, 2)),
+        fitness=float("nan"),
+        record=record,
+    )

@@ -1,0 +1,219 @@
+"""Command line: a thin layer over the library (no science here).
+
+Exit codes: 0 every record measured with status "ok"; 1 some record failed
+or was refused (its own JSON object says why); 2 wrong command-line usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+EPILOG_MEASURE = """examples:
+  sagjax measure span12.json
+  sagjax measure data/*/record.json --json
+  sagjax measure span12.json --method paper --plot span12_fit.png
+  sagjax measure span12.json --uncertainty mcmc
+
+records: see README ("The measurement record"). Image and camera paths in a
+record are relative to the record's folder.
+"""
+
+
+def cache_dir() -> Path:
+    """Where the CLI keeps JAX's persistent compilation cache."""
+    env = os.environ.get("SAGJAX_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "sagjax" / "jax"
+
+
+def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | None:
+    """Turn on JAX's persistent compilation cache (a process-wide JAX setting:
+    the CLI calls this; library users opt in by calling it themselves)."""
+    import jax
+
+    path = Path(path) if path else cache_dir()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.05)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return path
+
+
+def _summary_line(d: dict) -> str:
+    name = d.get("record") or "?"
+    if d["status"] == "error":
+        return f"{name}: ERROR: {d['message']}"
+    if d["status"] != "ok":
+        return f"{name}: {d['status'].upper()}: {d['message']}"
+    s = f"{name}: sag {d['sag_m']:.3f} m"
+    if d.get("interval_95_m"):
+        lo, hi = d["interval_95_m"]
+        s += f", 95 % interval {lo:.3f}-{hi:.3f} m"
+    if d.get("sag_std_m") is not None:
+        s += f" (std {d['sag_std_m'] * 100:.1f} cm)"
+    diag = d.get("diagnostics", {})
+    s += f"  [{d['method']}, {d['model']}"
+    if "support_fraction" in diag:
+        s += f", wire seen along {100 * diag['support_fraction']:.0f} % of the curve"
+    if diag.get("span_m"):
+        s += f", span {diag['span_m']:.2f} m"
+    return s + "]"
+
+
+def _plot_path(base: str, record_name: str, n: int) -> Path:
+    p = Path(base)
+    if n == 1:
+        return p
+    return p.with_name(f"{p.stem}-{record_name}{p.suffix or '.png'}")
+
+
+def _cmd_measure(args) -> int:
+    from . import _result as R
+    from ._imageio import ImageError
+    from ._measure import MeasureError, measure
+    from ._record import RecordError
+
+    if not args.no_cache:
+        enable_compilation_cache()
+    failed = False
+    for path in args.records:
+        inputs: set[Path] = {Path(path).resolve()}
+        try:
+            m = measure(
+                path,
+                method=args.method,
+                model=args.model,
+                uncertainty=args.uncertainty,
+                progress=sys.stderr.isatty() and not args.json,
+            )
+            d = m.to_dict()
+            if args.plot:
+                from ._record import load_record
+
+                rec = load_record(path)
+                inputs.add(rec.image_path.resolve())
+                out = _plot_path(args.plot, Path(path).stem, len(args.records))
+                if out.resolve() in inputs:
+                    raise MeasureError(
+                        f"--plot {out} would overwrite an input file; choose another name."
+                    )
+                from .plot import overlay
+
+                overlay(m, rec, out)
+                d["plot"] = str(out)
+        except (RecordError, ImageError, MeasureError, ValueError, OSError) as e:
+            d = R.error_result(str(e), args.method, args.model or "", str(path)).to_dict()
+        failed |= d["status"] != "ok"
+        if args.json:
+            print(json.dumps(d), flush=True)
+        else:
+            print(_summary_line(d), flush=True)
+    return 1 if failed else 0
+
+
+def _cmd_demo(args) -> int:
+    from .samples import demo_record_path
+
+    rec = demo_record_path()
+    print(f"demo: measuring the bundled sample {rec}", flush=True)
+    ns = argparse.Namespace(
+        records=[str(rec)],
+        method="refine",
+        model=None,
+        uncertainty=args.uncertainty,
+        json=args.json,
+        plot=args.plot,
+        no_cache=args.no_cache,
+    )
+    return _cmd_measure(ns)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sagjax",
+        description="Sag of an overhead power-line conductor from one photo and two laser ranges.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="run 'sagjax COMMAND --help' for a command's options and examples",
+    )
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    m = sub.add_parser(
+        "measure",
+        help="measure the sag of one or more records",
+        epilog=EPILOG_MEASURE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    m.add_argument("records", nargs="+", metavar="RECORD.json")
+    m.add_argument(
+        "--method",
+        choices=("refine", "paper"),
+        default="refine",
+        help="refine (default): continuous refinement; paper: the published grid search",
+    )
+    m.add_argument(
+        "--model",
+        choices=("catenary", "parabola"),
+        default=None,
+        help="curve model (default: catenary for refine, parabola for paper)",
+    )
+    m.add_argument(
+        "--uncertainty",
+        choices=("none", "linear", "mcmc"),
+        default="linear",
+        help="uncertainty propagation (default: linear; the paper method has none)",
+    )
+    m.add_argument("--json", action="store_true", help="one JSON object per record, one per line")
+    m.add_argument(
+        "--plot",
+        metavar="FILE.png",
+        help="overlay picture (with several records: FILE-<record>.png)",
+    )
+    m.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="do not use the persistent compilation cache (see README)",
+    )
+    m.set_defaults(func=_cmd_measure)
+
+    d = sub.add_parser("demo", help="measure the bundled sample (the README's first command)")
+    d.add_argument("--json", action="store_true")
+    d.add_argument("--plot", metavar="FILE.png", default=None)
+    d.add_argument("--uncertainty", choices=("none", "linear", "mcmc"), default="linear")
+    d.add_argument("--no-cache", action="store_true")
+    d.set_defaults(func=_cmd_demo)
+
+    for mod in ("_cli_synth", "_cli_calibrate"):
+        try:
+            module = __import__(f"sagjax.{mod}", fromlist=["add_parser"])
+        except ImportError:
+            continue
+        module.add_parser(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 2
+    if args.command == "measure" and args.method == "paper" and args.uncertainty != "none":
+        args.uncertainty = "none"  # the paper's method has no uncertainty model
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

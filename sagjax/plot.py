@@ -1,0 +1,167 @@
+"""Pictures for a measurement. Matplotlib is imported here only, lazily.
+
+- `overlay`: the photo with the clicked and refined ends, the fitted curve
+  and the chord, zoomed insets at both ends and at the point of largest sag,
+  and the sag (with its interval) written on it.
+- `fitness_profile`: fitness against the searched sag/span ratio.
+- `posterior`: the sag posterior with its 95 % interval (uncertainty="mcmc").
+- `budget_bars`: the linear budget's contributions as a bar chart.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _mpl():
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _sag_point(curve: np.ndarray, ends: np.ndarray) -> int:
+    """Index of the curve point farthest below the image chord (vertical px)."""
+    (x1, y1), (x2, y2) = ends
+    t = np.clip((curve[:, 0] - x1) / (x2 - x1 + 1e-12), 0, 1)
+    chord_y = y1 + t * (y2 - y1)
+    return int(np.argmax(curve[:, 1] - chord_y))
+
+
+def _title(m) -> str:
+    if m.status != "ok":
+        return f"{m.status}: {m.message}"
+    s = f"sag {m.sag_m:.3f} m"
+    if m.interval_95_m:
+        s += f"   95 % interval {m.interval_95_m[0]:.3f}-{m.interval_95_m[1]:.3f} m"
+    return s + f"   [{m.method}, {m.model}]"
+
+
+def overlay(measurement, record, out_path: str | Path | None = None, *, image=None, dpi: int = 110):
+    """Draw the fit on the photo; writes `out_path` (PNG) if given, returns the figure."""
+    plt = _mpl()
+    from ._imageio import read_color
+
+    m = measurement
+    if image is None:
+        image = read_color(record.image_path, pixel_grid=record.pixel_grid)[..., ::-1]
+    elif image.ndim == 2:
+        image = np.repeat(np.clip(image, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+    H, W = image.shape[:2]
+    curve = np.asarray(m.curve_px)
+    clicked = np.asarray(m.ends_px_clicked)
+    used = np.asarray(m.ends_px)
+    fig = plt.figure(figsize=(12, 8.5))
+    ax = fig.add_axes([0.03, 0.30, 0.94, 0.64])
+    ax.imshow(image, interpolation="lanczos" if max(H, W) < 3000 else "antialiased")
+    if len(curve):
+        ax.plot(curve[:, 0], curve[:, 1], "-", color="#ff3b30", lw=1.0, label="fitted curve")
+        ax.plot(used[:, 0], used[:, 1], "--", color="#0a84ff", lw=0.8, label="chord")
+    ax.plot(clicked[:, 0], clicked[:, 1], "x", color="yellow", ms=9, mew=2, label="clicked ends")
+    if np.all(np.isfinite(used)):
+        ax.plot(
+            used[:, 0],
+            used[:, 1],
+            "o",
+            mfc="none",
+            mec="#30d158",
+            ms=10,
+            mew=1.5,
+            label="ends used",
+        )
+    ax.set_xlim(-0.5, W - 0.5)
+    ax.set_ylim(H - 0.5, -0.5)
+    ax.set_title(_title(m), fontsize=11)
+    ax.legend(loc="lower right", fontsize=8, framealpha=0.7)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    if len(curve):
+        j = _sag_point(curve, used)
+        spots = [("end 1", used[0]), ("largest sag", curve[j]), ("end 2", used[1])]
+        half = max(12.0, 0.012 * max(H, W))
+        for i, (label, c) in enumerate(spots):
+            a = fig.add_axes([0.03 + i * 0.33, 0.02, 0.28, 0.26])
+            a.imshow(image, interpolation="nearest")
+            a.plot(curve[:, 0], curve[:, 1], "-", color="#ff3b30", lw=0.8, alpha=0.8)
+            a.plot(clicked[:, 0], clicked[:, 1], "x", color="yellow", ms=8, mew=1.5)
+            a.plot(used[:, 0], used[:, 1], "o", mfc="none", mec="#30d158", ms=9, mew=1.2)
+            a.set_xlim(c[0] - half * 1.5, c[0] + half * 1.5)
+            a.set_ylim(c[1] + half, c[1] - half)
+            a.set_title(f"{label} (x{W / (3 * half):.0f})", fontsize=8)
+            a.set_xticks([])
+            a.set_yticks([])
+    if out_path is not None:
+        fig.savefig(out_path, dpi=dpi)
+        plt.close(fig)
+    return fig
+
+
+def fitness_profile(measurement, out_path=None):
+    """Fitness against the searched sag/span ratio, best candidate marked."""
+    plt = _mpl()
+    prof = measurement.diagnostics.get("profile")
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    if prof is not None:
+        r, J = np.asarray(prof["sag_ratio"]), np.asarray(prof["fitness"])
+        ax.plot(r, J, "-", lw=1)
+        b = int(np.argmax(J))
+        ax.axvline(r[b], color="C3", lw=0.8, ls="--", label=f"best grid ratio {r[b]:.4f}")
+        if "sag_ratio" in measurement.diagnostics:
+            ax.axvline(
+                measurement.diagnostics["sag_ratio"],
+                color="C2",
+                lw=0.8,
+                label=f"final {measurement.diagnostics['sag_ratio']:.4f}",
+            )
+        ax.legend(fontsize=8)
+    ax.set_xlabel("sag / span")
+    ax.set_ylabel("fitness")
+    ax.set_title(f"fitness profile ({measurement.method})", fontsize=10)
+    fig.tight_layout()
+    if out_path is not None:
+        fig.savefig(out_path, dpi=110)
+        plt.close(fig)
+    return fig
+
+
+def posterior(measurement, out_path=None):
+    """Histogram of sag samples with the 95 % interval (needs uncertainty="mcmc")."""
+    plt = _mpl()
+    u = measurement.uncertainty or {}
+    samples = u.get("_sag_samples_m")
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    if samples is not None:
+        ax.hist(samples, bins=60, density=True, color="C0", alpha=0.7)
+        if measurement.interval_95_m:
+            for v in measurement.interval_95_m:
+                ax.axvline(v, color="C3", ls="--", lw=1)
+    ax.set_xlabel("sag (m)")
+    ax.set_title("sag posterior, 95 % interval", fontsize=10)
+    fig.tight_layout()
+    if out_path is not None:
+        fig.savefig(out_path, dpi=110)
+        plt.close(fig)
+    return fig
+
+
+def budget_bars(measurement, out_path=None):
+    """Contribution of each input to the combined standard uncertainty."""
+    plt = _mpl()
+    rows = measurement.budget or []
+    fig, ax = plt.subplots(figsize=(6, 0.35 * max(len(rows), 3) + 1))
+    if rows:
+        names = [r["input"] for r in rows]
+        vals = [abs(r["contribution_m"]) * 1000 for r in rows]
+        ax.barh(names, vals, color="C0")
+        ax.invert_yaxis()
+    ax.set_xlabel("contribution to u(sag) (mm)")
+    ax.set_title("uncertainty budget", fontsize=10)
+    fig.tight_layout()
+    if out_path is not None:
+        fig.savefig(out_path, dpi=110)
+        plt.close(fig)
+    return fig
