@@ -210,7 +210,7 @@ def camera_from_dict(d: dict[str, Any], where: str = "camera") -> Camera:
         raise CameraError(f"{where}: 'dist' entries must be numbers, got {dist!r}.") from None
     if not np.all(np.isfinite(dist_arr)):
         raise CameraError(f"{where}: 'dist' entries must be finite, got {dist!r}.")
-    f = jnp.asarray
+    f = lambda v: jnp.asarray(np.asarray(v, np.float64))  # noqa: E731  (f64 under x64)
     return Camera(f(fx), f(fy), f(cx), f(cy), f(dist_arr), int(w), int(h))
 
 

@@ -74,7 +74,8 @@ def height_ratio(model: Model, t: Float[Array, n], q, k) -> Float[Array, n]:
         # k -> 0 (no cosh - cosh cancellation): z = (2/k) sinh(k(t-1)/2 + beta) sinh(k t/2).
         ks = _safe_k(k)
         beta = jnp.arcsinh(q * ks / (2.0 * jnp.sinh(0.5 * ks)))
-        return (2.0 / ks) * jnp.sinh(0.5 * ks * (t - 1.0) + beta) * jnp.sinh(0.5 * ks * t)
+        z = (2.0 / ks) * jnp.sinh(0.5 * ks * (t - 1.0) + beta) * jnp.sinh(0.5 * ks * t)
+        return jnp.where(k > 0, z, q * t)  # k <= 0: the straight chord
     raise ValueError(f"unknown model {model!r}; choose one of {MODELS}")
 
 
@@ -87,7 +88,7 @@ def sag_ratio(model: Model, q, k):
         beta = jnp.arcsinh(q * ks / (2.0 * jnp.sinh(0.5 * ks)))
         # The largest drop is where the slope equals the chord's: sinh(k(t - t0)) = q.
         t_star = 0.5 + (jnp.arcsinh(q) - beta) / ks
-        return q * t_star - height_ratio("catenary", t_star, q, k)
+        return jnp.where(k > 0, q * t_star - height_ratio("catenary", t_star, q, k), 0.0)
     raise ValueError(f"unknown model {model!r}; choose one of {MODELS}")
 
 

@@ -265,7 +265,8 @@ def analyse_stations(maps: Maps, curve_px: np.ndarray, snr_min: float = 5.0) -> 
     jl, jr = np.clip(j - 1, 0, len(offs) - 1), np.clip(j + 1, 0, len(offs) - 1)
     yl, yr = prof[np.arange(len(j)), jl], prof[np.arange(len(j)), jr]
     den = yl - 2 * peak + yr
-    frac = np.where(np.abs(den) > 1e-12, 0.5 * (yl - yr) / den, 0.0)
+    safe = np.abs(den) > 1e-12
+    frac = np.where(safe, 0.5 * (yl - yr) / np.where(safe, den, 1.0), 0.0)
     off = offs[j] + np.clip(frac, -0.5, 0.5) * PROFILE_STEP_PX
     snr = (peak - bg_med) / bg_mad
     # A station supports the curve where a clear ridge peaks near it that is

@@ -54,6 +54,8 @@ class Measurement:
         """JSON-ready dict; `curve_px` is thinned to `curve_points` points."""
         d = {f: getattr(self, f) for f in self.__dataclass_fields__ if f != "fit"}
         d["diagnostics"] = {k: v for k, v in self.diagnostics.items() if not k.startswith("_")}
+        if self.uncertainty is not None:
+            d["uncertainty"] = {k: v for k, v in self.uncertainty.items() if not k.startswith("_")}
         curve = np.asarray(self.curve_px)
         if curve_points and len(curve) > curve_points:
             idx = np.unique(np.linspace(0, len(curve) - 1, curve_points).round().astype(int))

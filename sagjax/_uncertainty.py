@@ -1,0 +1,449 @@
+"""Uncertainty of the sag: a GUM-style linear budget and an emcee posterior,
+both from ONE residual function written in JAX.
+
+The measurement model. Unknowns theta = (k, both ends in px, both ranges,
+the rangefinder's scale, the camera's 9 intrinsics, roll, pitch); each input
+the crew stated gives a whitened prior residual (theta_i - x_i) / u(x_i), and
+each wire point the image shows (sub-pixel ridge peaks across the fitted
+curve, `_refine.analyse_stations`) gives (w_j - p_j(theta)) . n_j / s_wire,
+its distance from the curve along the local normal. The wire-localisation
+scale s_wire is estimated from those residuals (not guessed) and inflated by
+their along-curve autocorrelation, so N correlated stations count as the
+number of independent ones they are worth.
+
+- linear: Gauss-Newton at the optimum. With J the residual Jacobian and g the
+  gradient of sag(theta), C = (J^T J)^-1, u^2(sag) = g^T C g, and the implicit
+  function theorem gives each input's sensitivity g^T C J^T[:, i] / u(x_i) and
+  contribution g^T C J^T[:, i] (GUM section 5). k = 2 expanded interval.
+  The linearisation is checked by evaluating the sag 2 u along the direction
+  that moves it most: if the two sides differ from the linear prediction by
+  more than 10 % of u, the interval is flagged.
+- mcmc: log p = -0.5 * |residuals|^2, jitted and vectorised over walkers for
+  emcee (`vectorize=True`), walkers started around the optimum. Reports the
+  acceptance fraction, the integrated autocorrelation time, the effective
+  sample count, and flags chains shorter than 50 autocorrelation times.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from functools import partial
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from . import _result as R
+from ._camera import PARAM_NAMES, Camera
+from ._geometry import image_curve_px, span_summary
+
+# Layout of the full parameter vector.
+NAMES = (
+    "curve k",
+    "end 1 x (px)",
+    "end 1 y (px)",
+    "end 2 x (px)",
+    "end 2 y (px)",
+    "range 1 (m)",
+    "range 2 (m)",
+    "range scale",
+    *[f"camera {n}" for n in PARAM_NAMES],
+    "roll (deg)",
+    "pitch (deg)",
+)
+N_THETA = len(NAMES)
+_K, _ENDS, _RANGES, _SCALE, _CAM, _ROLL, _PITCH = (
+    0,
+    slice(1, 5),
+    slice(5, 7),
+    7,
+    slice(8, 17),
+    17,
+    18,
+)
+LINEARITY_TOL = 0.10  # share of u(sag) the 2u end-points may deviate from linear
+MIN_TAU_MULTIPLE = 50.0
+
+
+class Problem(eqx.Module):
+    """Everything fixed for one measurement's residuals."""
+
+    model: str = eqx.field(static=True)
+    camera: Camera
+    prior_mean: jax.Array  # (N_THETA,), NaN-free; entry 0 (k) unused
+    prior_std: jax.Array  # (N_THETA,), 0 = fixed input, inf = free (k)
+    t_wire: jax.Array  # (m,) curve parameter of each wire point
+    wire_px: jax.Array  # (m, 2)
+    normals: jax.Array  # (m, 2)
+    wire_sigma_px: jax.Array  # scalar
+
+
+def _unpack(problem: Problem, theta):
+    cam = problem.camera.with_params(theta[_CAM])
+    return (
+        theta[_K],
+        theta[_ENDS].reshape(2, 2),
+        theta[_RANGES] * theta[_SCALE],
+        cam,
+        theta[_ROLL],
+        theta[_PITCH],
+    )
+
+
+def wire_residuals(problem: Problem, theta):
+    k, ends, ranges, cam, roll, pitch = _unpack(problem, theta)
+    p = image_curve_px(problem.model, cam, ends, ranges, k, problem.t_wire, roll, pitch)
+    return jnp.sum((problem.wire_px - p) * problem.normals, axis=1) / problem.wire_sigma_px
+
+
+def prior_residuals(problem: Problem, theta):
+    free = problem.prior_std > 0
+    std = jnp.where(free & jnp.isfinite(problem.prior_std), problem.prior_std, 1.0)
+    r = (theta - problem.prior_mean) / std
+    return jnp.where(free & jnp.isfinite(problem.prior_std), r, 0.0)
+
+
+def residuals(problem: Problem, theta):
+    """All whitened residuals: the one objective behind both estimates."""
+    return jnp.concatenate([wire_residuals(problem, theta), prior_residuals(problem, theta)])
+
+
+def sag_of(problem: Problem, theta):
+    k, ends, ranges, cam, roll, pitch = _unpack(problem, theta)
+    return span_summary(problem.model, cam, ends, ranges, k, roll, pitch)["sag_m"]
+
+
+def log_prob(problem: Problem, theta):
+    lp = -0.5 * jnp.sum(residuals(problem, theta) ** 2)
+    return jnp.where((theta[_K] >= 0) & (theta[_SCALE] > 0), lp, -jnp.inf)
+
+
+# ----------------------------------------------------------------------------
+# Building the problem from a refine fit.
+
+
+def _nearest_t(curve_px: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Curve parameter t (uniform samples of `curve_px`) nearest to each point."""
+    n = len(curve_px)
+    d = np.linalg.norm(curve_px[None, :, :] - pts[:, None, :], axis=2)
+    j = np.argmin(d, axis=1)
+    # Refine within the segment by projection.
+    j0 = np.clip(j, 0, n - 2)
+    a, b = curve_px[j0], curve_px[j0 + 1]
+    u = np.clip(np.sum((pts - a) * (b - a), 1) / np.maximum(np.sum((b - a) ** 2, 1), 1e-12), 0, 1)
+    return (j0 + u) / (n - 1)
+
+
+def _autocorr_inflation(res: np.ndarray, max_lag: int = 10) -> float:
+    """m / N_eff for a residual sequence (Geyer-style initial positive sum)."""
+    r = res - res.mean()
+    v = np.dot(r, r)
+    if len(r) < 8 or v <= 0:
+        return 1.0
+    s = 0.0
+    for lag in range(1, min(max_lag, len(r) // 4) + 1):
+        rho = np.dot(r[:-lag], r[lag:]) / v
+        if rho <= 0:
+            break
+        s += rho
+    return 1.0 + 2.0 * s
+
+
+def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
+    st = fit.stations
+    ok = st.supported & np.isfinite(st.offsets_px)
+    wire = st.points_px[ok] + st.offsets_px[ok, None] * st.normals[ok]
+    dense = np.asarray(fit.curve_px)
+    t = _nearest_t(dense, st.points_px[ok])
+    mean = np.zeros(N_THETA)
+    std = np.zeros(N_THETA)
+    mean[_K], std[_K] = fit.k, np.inf
+    mean[_ENDS], std[_ENDS] = np.asarray(rec.ends_px).ravel(), rec.click_sigma_px
+    mean[_RANGES], std[_RANGES] = rec.ranges_m, rec.range_sigma_m
+    mean[_SCALE], std[_SCALE] = 1.0, rec.range_scale_sigma
+    mean[_CAM] = np.asarray(camera.params())
+    std[_CAM] = 0.0 if rec.camera_std is None else rec.camera_std
+    mean[_ROLL], mean[_PITCH] = rec.roll_deg, rec.pitch_deg
+    std[_ROLL], std[_PITCH] = rec.level_sigma_deg
+    problem = Problem(
+        model=fit.model,
+        camera=camera,
+        prior_mean=jnp.asarray(mean),
+        prior_std=jnp.asarray(std),
+        t_wire=jnp.asarray(t),
+        wire_px=jnp.asarray(wire),
+        normals=jnp.asarray(st.normals[ok]),
+        wire_sigma_px=jnp.asarray(1.0),
+    )
+    theta0 = mean.copy()
+    theta0[_ENDS] = np.asarray(fit.ends_px).ravel()
+    return problem, theta0
+
+
+# ----------------------------------------------------------------------------
+# Optimum and linear budget.
+
+
+@partial(jax.jit, static_argnames=("n_free",))
+def _solve(problem: Problem, theta0, free_idx, n_free: int):
+    def fn(z, _):
+        theta = theta0.at[free_idx].set(z)
+        return residuals(problem, theta)
+
+    solver = optx.LevenbergMarquardt(rtol=1e-10, atol=1e-10)
+    sol = optx.least_squares(fn, solver, theta0[free_idx], max_steps=100, throw=False)
+    return theta0.at[free_idx].set(sol.value), sol.result
+
+
+@partial(jax.jit, static_argnames=("n_free",))
+def _jacobians(problem: Problem, theta, free_idx, n_free: int):
+    def r_of(z):
+        return residuals(problem, theta.at[free_idx].set(z))
+
+    def s_of(z):
+        return sag_of(problem, theta.at[free_idx].set(z))
+
+    z = theta[free_idx]
+    return jax.jacfwd(r_of)(z), jax.grad(s_of)(z), r_of(z), s_of(z)
+
+
+@jax.jit
+def _sag_batch(problem: Problem, thetas):
+    return jax.vmap(lambda th: sag_of(problem, th))(thetas)
+
+
+@dataclass(frozen=True)
+class Linear:
+    sag_m: float
+    std_m: float
+    interval_95_m: tuple[float, float]
+    budget: list[dict]
+    theta: np.ndarray
+    free_idx: np.ndarray
+    cov: np.ndarray  # over free parameters
+    wire_sigma_px: float
+    wire_inflation: float
+    n_wire: int
+    linearity_deviation: float  # worst |nonlinear - linear| at +-2u, in units of u
+    valid: bool
+    problem: Problem
+
+
+def linear_budget(fit, rec, camera: Camera) -> Linear:
+    problem, theta0 = build_problem(fit, rec, camera)
+    std = np.asarray(problem.prior_std)
+    free_idx = np.flatnonzero(std > 0)
+    fi = jnp.asarray(free_idx)
+    m = int(problem.wire_px.shape[0])
+    # 1. optimum with a unit wire scale, 2. wire scale from its residuals
+    # (dof-corrected, autocorrelation-inflated), 3. optimum again.
+    theta, _ = _solve(problem, jnp.asarray(theta0), fi, len(free_idx))
+    r_w = np.asarray(wire_residuals(problem, theta))
+    n_eff_params = 5  # k and the 4 end coordinates are what the wire points pin down
+    s2 = float(np.sum(r_w**2) / max(m - n_eff_params, 1))
+    inflation = _autocorr_inflation(r_w)
+    sigma_wire = float(np.sqrt(max(s2, 1e-8) * inflation))
+    problem = eqx.tree_at(lambda p: p.wire_sigma_px, problem, jnp.asarray(sigma_wire))
+    theta, _ = _solve(problem, theta, fi, len(free_idx))
+    J, g, r, sag = _jacobians(problem, theta, fi, len(free_idx))
+    J, g = np.asarray(J), np.asarray(g)
+    C = np.linalg.pinv(J.T @ J)
+    A = C @ J.T  # d theta* / d (whitened residual)
+    contrib = g @ A  # per residual row (sign: change of sag per +1 u of that input)
+    u = float(np.sqrt(max(g @ C @ g, 0.0)))
+    sag = float(sag)
+    names = [NAMES[i] for i in free_idx]
+    rows = []
+    wire_c = float(np.sqrt(np.sum(contrib[:m] ** 2)))
+    prior_rows = contrib[m:]
+    for i in free_idx:
+        if i == _K or not np.isfinite(std[i]):
+            continue
+        c = float(prior_rows[i])
+        rows.append(
+            {
+                "input": NAMES[i],
+                "estimate": float(np.asarray(problem.prior_mean)[i]),
+                "std": float(std[i]),
+                "sensitivity": -c / float(std[i]),
+                "contribution_m": abs(c),
+            }
+        )
+    rows.append(
+        {
+            "input": "wire localisation",
+            "estimate": m,
+            "std": sigma_wire,
+            "sensitivity": None,
+            "contribution_m": wire_c,
+        }
+    )
+    rows.sort(key=lambda r: -r["contribution_m"])
+    # Linearity check along the direction that moves the sag most.
+    theta_np = np.asarray(theta)
+    if u > 0:
+        step = C @ g / u  # 1-sigma move of the free parameters along the sag gradient
+        probes = []
+        for s in (-2.0, 2.0):
+            th = theta_np.copy()
+            th[free_idx] += s * step
+            probes.append(th)
+        vals = np.asarray(_sag_batch(problem, jnp.asarray(np.stack(probes))))
+        dev = max(abs(vals[0] - (sag - 2 * u)), abs(vals[1] - (sag + 2 * u))) / u
+    else:
+        dev = 0.0
+    _ = names
+    return Linear(
+        sag_m=sag,
+        std_m=u,
+        interval_95_m=(sag - 2 * u, sag + 2 * u),
+        budget=rows,
+        theta=theta_np,
+        free_idx=free_idx,
+        cov=C,
+        wire_sigma_px=sigma_wire,
+        wire_inflation=inflation,
+        n_wire=m,
+        linearity_deviation=float(dev),
+        valid=bool(dev <= LINEARITY_TOL and m >= 10),
+        problem=problem,
+    )
+
+
+# ----------------------------------------------------------------------------
+# MCMC.
+
+
+@jax.jit
+def _lp_batch(problem: Problem, theta_full, free_idx, z):
+    th = jax.vmap(lambda zz: theta_full.at[free_idx].set(zz))(z)
+    return jax.vmap(lambda t: log_prob(problem, t))(th)
+
+
+@jax.jit
+def _sag_free_batch(problem: Problem, theta_full, free_idx, z):
+    return jax.vmap(lambda zz: sag_of(problem, theta_full.at[free_idx].set(zz)))(z)
+
+
+def run_mcmc(lin: Linear, *, n_walkers=None, n_steps=3000, burn=400, seed=0, progress=False):
+    import emcee
+
+    problem, free_idx = lin.problem, lin.free_idx
+    theta_full = jnp.asarray(lin.theta)
+    fi = jnp.asarray(free_idx)
+    ndim = len(free_idx)
+    n_walkers = n_walkers or max(2 * ndim + 2, 32)
+
+    def lp(z):
+        return np.asarray(_lp_batch(problem, theta_full, fi, jnp.asarray(z)))
+
+    rng = np.random.default_rng(seed)
+    L = np.linalg.cholesky(lin.cov + 1e-18 * np.eye(ndim))
+    z0 = lin.theta[free_idx] + 0.3 * rng.standard_normal((n_walkers, ndim)) @ L.T
+    # Differential-evolution moves mix several times faster than the default
+    # stretch move on these near-Gaussian, correlated posteriors (measured:
+    # autocorrelation ~4x shorter at 13 dimensions).
+    moves = [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+    sampler = emcee.EnsembleSampler(n_walkers, ndim, lp, vectorize=True, moves=moves)
+    # emcee draws its moves from its own RandomState; seeding it (not NumPy's
+    # global state) makes the run reproducible.
+    sampler.random_state = np.random.RandomState(seed).get_state()
+    sampler.run_mcmc(z0, n_steps + burn, progress=progress)
+    chain = sampler.get_chain(discard=burn, flat=False)  # (steps, walkers, ndim)
+    flat = chain.reshape(-1, ndim)
+    sags = np.asarray(_sag_free_batch(problem, theta_full, fi, jnp.asarray(flat)))
+    tau = sampler.get_autocorr_time(discard=burn, quiet=True, tol=0)
+    tau_max = float(np.nanmax(tau))
+    acc = float(np.mean(sampler.acceptance_fraction))
+    n_eff = float(flat.shape[0] / max(tau_max, 1.0))
+    lo, hi = np.quantile(sags, [0.025, 0.975])
+    diag = {
+        "sampler": "emcee",
+        "n_walkers": n_walkers,
+        "n_steps": n_steps,
+        "burn_in": burn,
+        "acceptance_fraction": acc,
+        "autocorr_time_max": tau_max,
+        "autocorr_time": dict(zip([NAMES[i] for i in free_idx], map(float, tau), strict=True)),
+        "effective_samples": n_eff,
+        "chain_over_tau": n_steps / max(tau_max, 1e-9),
+        "seed": seed,
+    }
+    ok = (n_steps >= MIN_TAU_MULTIPLE * tau_max) and (0.15 <= acc <= 0.8)
+    return {
+        "sag_median_m": float(np.median(sags)),
+        "sag_std_m": float(np.std(sags, ddof=1)),
+        "interval_95_m": (float(lo), float(hi)),
+        "diagnostics": diag,
+        "valid": bool(ok),
+        "samples_sag_m": sags,
+        "samples": flat,
+        "names": [NAMES[i] for i in free_idx],
+    }
+
+
+def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None, progress=False):
+    """Attach the linear budget (always) and, for kind="mcmc", the posterior."""
+    lin = linear_budget(res.fit, rec, camera)
+    unc = {
+        "kind": kind,
+        "linear": {
+            "sag_m": lin.sag_m,
+            "std_m": lin.std_m,
+            "interval_95_m": list(lin.interval_95_m),
+            "coverage_factor": 2.0,
+            "valid": lin.valid,
+            "linearity_deviation_u": lin.linearity_deviation,
+            "wire_sigma_px": lin.wire_sigma_px,
+            "wire_autocorr_inflation": lin.wire_inflation,
+            "n_wire_points": lin.n_wire,
+        },
+    }
+    status, message = res.status, res.message
+    sag, std, interval = lin.sag_m, lin.std_m, lin.interval_95_m
+    if kind == "linear" and not lin.valid:
+        status = R.UNCERTAIN
+        message = (
+            f"the linear uncertainty is not reliable here (sag 2u end-points off by "
+            f"{lin.linearity_deviation:.2f} u, {lin.n_wire} wire points); use --uncertainty mcmc"
+        )
+    if kind == "mcmc":
+        mc = run_mcmc(lin, progress=progress, **(options or {}))
+        unc["mcmc"] = {
+            k: v for k, v in mc.items() if k not in ("samples_sag_m", "samples", "names")
+        }
+        unc["_sag_samples_m"] = mc["samples_sag_m"]
+        unc["_samples"] = mc["samples"]
+        unc["_names"] = mc["names"]
+        sag, std, interval = mc["sag_median_m"], mc["sag_std_m"], mc["interval_95_m"]
+        lo_l, hi_l = lin.interval_95_m
+        # GUM S1 section 8: compare end-points of the two intervals.
+        tol = 0.1 * lin.std_m
+        unc["linear_vs_mcmc"] = {
+            "delta_low_m": float(abs(lo_l - interval[0])),
+            "delta_high_m": float(abs(hi_l - interval[1])),
+            "tolerance_m": float(tol),
+            "linear_adequate": bool(
+                abs(lo_l - interval[0]) <= tol and abs(hi_l - interval[1]) <= tol
+            ),
+        }
+        if not mc["valid"]:
+            status = R.UNCERTAIN
+            message = (
+                "the MCMC chain is too short or mixes badly (chain "
+                f"{mc['diagnostics']['chain_over_tau']:.0f} autocorrelation times, acceptance "
+                f"{mc['diagnostics']['acceptance_fraction']:.2f}); rerun with more steps"
+            )
+    return replace(
+        res,
+        status=status,
+        message=message,
+        sag_m=sag if status == R.OK else None,
+        sag_std_m=std,
+        interval_95_m=(float(interval[0]), float(interval[1])),
+        budget=lin.budget,
+        uncertainty=unc,
+        diagnostics=res.diagnostics | {"candidate_sag_m": res.diagnostics.get("candidate_sag_m")},
+    )

@@ -1,0 +1,101 @@
+"""Evidence maps: the paper's filter bank, the ridge response, tiles, sampling."""
+
+import cv2
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sagjax import _evidence as ev
+
+
+def _line_image(H=200, W=300, y0=100.3, contrast=40.0, width=0.6, edge_at=None, edge=80.0):
+    """A horizontal dark line of sub-pixel width (area coverage) + optional step edge."""
+    yy = np.arange(H)[:, None] + np.zeros((1, W))
+    lo = np.clip(yy - 0.5, y0 - width / 2, y0 + width / 2)
+    hi = np.clip(yy + 0.5, y0 - width / 2, y0 + width / 2)
+    img = 200.0 - contrast * (hi - lo)
+    if edge_at is not None:
+        img = img - edge * (yy >= edge_at)
+    return cv2.GaussianBlur(img.astype(np.float32), (0, 0), 0.8)
+
+
+def test_paper_kernels_shape_and_zero_sum():
+    ks = ev.paper_kernels()
+    assert len(ks) == 13
+    np.testing.assert_array_equal(ks[0][4:7, :], np.array([[-1] * 11, [2] * 11, [-1] * 11]))
+    assert np.all(ks[0][:4] == 0) and np.all(ks[0][7:] == 0)
+    for k in ks:
+        assert abs(float(k.sum())) < 1e-4
+    np.testing.assert_allclose(ks[0], ks[12], atol=1e-5)  # 0 and 180 degrees coincide
+
+
+def test_paper_response_peaks_on_line_but_also_answers_edges():
+    img = _line_image(edge_at=160)
+    G = ev.paper_response(img)
+    col = G[:, 150]
+    assert abs(int(np.argmax(col[:140])) - 100) <= 1
+    # The paper's filter answers an 80-level edge more strongly than the faint line.
+    assert col[150:170].max() > col[95:106].max()
+
+
+def test_ridge_response_prefers_thin_lines_over_edges():
+    img = _line_image(edge_at=160)
+    R = ev.ridge_response(img, 1.2)
+    col = R[:, 150]
+    assert abs(int(np.argmax(col)) - 100) <= 1
+    assert col[150:170].max() < 0.25 * col[95:106].max()
+
+
+def test_ridge_response_both_polarities():
+    dark = _line_image(contrast=40.0)
+    bright = _line_image(contrast=-40.0)
+    a, b = ev.ridge_response(dark, 1.2)[:, 150], ev.ridge_response(bright, 1.2)[:, 150]
+    assert int(np.argmax(a)) == int(np.argmax(b)) == 100
+    np.testing.assert_allclose(a.max(), b.max(), rtol=1e-3)
+
+
+def test_tiled_map_equals_whole_image_filter():
+    rng = np.random.default_rng(0)
+    img = rng.normal(100, 20, (300, 420)).astype(np.float32)
+    full = ev.ridge_response(img, 1.5)
+    keys = np.array([[0, 0], [0, 1], [2, 3], [4, 6], [1, 5]])
+    tm = ev.build_tiled_map(img, keys, lambda c: ev.ridge_response(c, 1.5), ev.ridge_margin_px(1.5))
+    T = tm.tile_px
+    for iy, ix in keys:
+        r = np.arange(iy * T, min((iy + 1) * T, 300))
+        c = np.arange(ix * T, min((ix + 1) * T, 420))
+        rr, cc = np.meshgrid(r, c, indexing="ij")
+        inner = (rr > 8) & (cc > 8) & (rr < 291) & (cc < 411)  # away from image borders
+        got = tm.lookup_int(rr, cc)
+        np.testing.assert_allclose(got[inner], full[rr, cc][inner], rtol=1e-4, atol=1e-3)
+    # Tiles not stored read as zero.
+    assert tm.lookup_int(np.array([150]), np.array([20]))[0] == 0.0
+
+
+def test_sampling_bilinear_and_gradient():
+    rng = np.random.default_rng(1)
+    img = rng.normal(0, 1, (130, 200)).astype(np.float32)
+    keys = np.array([[iy, ix] for iy in range(3) for ix in range(4)])
+    tm = ev.build_tiled_map(img, keys, lambda c: c.copy(), 0)
+    index, tiles = tm.arrays()
+    pts = jnp.asarray(rng.uniform([1, 1], [190, 125], (50, 2)))
+    with jax.enable_x64(True):
+        a = np.asarray(ev.sample_tiled(index, tiles, pts))
+        b = np.asarray(ev.sample_dense(jnp.asarray(img), pts))
+        np.testing.assert_allclose(a, b, atol=1e-5)
+        x0, y0 = np.floor(np.asarray(pts)).astype(int).T
+        fx, fy = np.asarray(pts)[:, 0] - x0, np.asarray(pts)[:, 1] - y0
+        ref = (img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx) * (1 - fy) + (
+            img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx
+        ) * fy
+        np.testing.assert_allclose(a, ref, atol=1e-5)
+        # Outside the image: zero.
+        assert float(ev.sample_dense(jnp.asarray(img), jnp.array([[-3.0, 5.0]]))[0]) == 0.0
+
+
+def test_tiles_near_points_covers_band():
+    pts = np.column_stack([np.linspace(10, 900, 500), np.linspace(300, 320, 500)])
+    keys = ev.tiles_near_points(pts, 20.0, (600, 1000))
+    rows = set(keys[:, 0].tolist())
+    assert rows <= {4, 5}
+    assert set(keys[:, 1].tolist()) == set(range(0, 15))
