@@ -1,0 +1,136 @@
+"""Estimators on rendered scenes: recovery, refinement properties, jit, x64 scoping."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scenes import curve_rms_px, paper_view
+
+import sagjax
+from sagjax import _refine as RF
+from sagjax._camera import camera_from_dict
+
+# Rows of the paper tables used here (at 0.3 scale): lab level 11.5 cm,
+# lab 19.7 cm (large sag/span, where the parabola misfits), inclined lab, field.
+ROWS = [0, 12, 18, 24]
+
+
+@pytest.mark.parametrize("row", ROWS)
+def test_refine_recovers_known_sag(row):
+    scene, img, rec = paper_view(row)
+    m = sagjax.measure(rec, image=img)
+    assert m.status == "ok", m.message
+    err = m.sag_m / scene.truth["sag_m"] - 1
+    # At 0.3 scale (~1700 px span) the curve is pinned to ~0.05 px; the sag to
+    # well under 0.3 % (the full-size benchmark holds the 0.05 % claim).
+    assert abs(err) < 3e-3, err
+    assert curve_rms_px(m.curve_px, scene.truth["centreline_px"]) < 0.5
+
+
+@pytest.mark.parametrize("row", ROWS)
+def test_paper_method_within_its_published_error(row):
+    scene, img, rec = paper_view(row)
+    m = sagjax.measure(rec, image=img, method="paper")
+    assert m.status == "ok", m.message
+    assert m.method == "paper" and m.model == "parabola"
+    # The paper reports < 1 % mean error; at 0.3 scale rounding to integer rows
+    # costs more, so allow 2 % per scene.
+    assert abs(m.sag_m / scene.truth["sag_m"] - 1) < 0.02
+
+
+def test_catenary_beats_parabola_at_large_sag():
+    """Lab stage 3 (sag/span ~20 %): the parabola is biased by ~0.5 %, the catenary not."""
+    scene, img, rec = paper_view(12)
+    cat = sagjax.measure(rec, image=img, model="catenary")
+    par = sagjax.measure(rec, image=img, model="parabola")
+    e_cat = abs(cat.sag_m / scene.truth["sag_m"] - 1)
+    e_par = abs(par.sag_m / scene.truth["sag_m"] - 1)
+    assert e_cat < e_par
+    assert e_par > 2e-3
+
+
+def test_refinement_never_lowers_seed_fitness_and_reports_solver():
+    scene, img, rec = paper_view(0)
+    rng = np.random.default_rng(3)
+    rec = dict(rec, ends_px=(np.asarray(rec["ends_px"]) + rng.normal(0, 3, (2, 2))).tolist())
+    m = sagjax.measure(rec, image=img)
+    d = m.diagnostics
+    assert m.fitness >= d["fitness_seed"]
+    assert len(d["iterations"]) == 3 and all(i > 0 for i in d["iterations"])
+    assert all(isinstance(r, str) for r in d["solver_results"])
+    # Ends may slide, but never beyond the tanh bound of 3 click sigmas.
+    assert np.all(np.abs(m.ends_px - m.ends_px_clicked) <= 3 * rec["click_sigma_px"] + 1e-9)
+
+
+def test_grad_of_fitness_matches_finite_differences():
+    scene, img, rec = paper_view(0)
+    m = sagjax.measure(rec, image=img)
+    maps = m.fit.fine_maps
+    with jax.enable_x64(True):
+        cam = camera_from_dict(rec["camera"])
+        span = RF.Span(
+            jnp.asarray(m.ends_px),
+            jnp.asarray(rec["ranges_m"], float),
+            jnp.asarray(0.0),
+            jnp.asarray(0.0),
+        )
+
+        def f(x):
+            s = RF.Span(
+                span.ends_px + x[1:].reshape(2, 2), span.ranges_m, span.roll_deg, span.pitch_deg
+            )
+            return RF.curve_fitness(maps, RF.span_curve("catenary", cam, s, x[0], 2048))
+
+        # Slightly off the optimum, where the gradient is not ~0.
+        x0 = jnp.array([m.fit.k * 1.002, 0.4, -0.3, 0.2, 0.5])
+        g = np.asarray(jax.grad(f)(x0))
+        fd = []
+        for i, h in enumerate([1e-6, 1e-3, 1e-3, 1e-3, 1e-3]):
+            e = jnp.zeros(5).at[i].set(h)
+            fd.append((float(f(x0 + e)) - float(f(x0 - e))) / (2 * h))
+    # Bilinear sampling is piecewise linear: central differences with a
+    # sub-pixel step agree to a few per cent.
+    np.testing.assert_allclose(g, fd, rtol=0.05, atol=1e-3 * np.max(np.abs(fd)))
+
+
+def test_no_recompilation_for_same_image_size():
+    """A second record of the same image size (other span, other ends) must not trace again."""
+    _, img, rec = paper_view(0)
+    _, img2, rec2 = paper_view(1)
+    assert img.shape == img2.shape
+    sagjax.measure(rec, image=img)
+    before = {
+        f: f._cache_size() for f in (RF.refine, RF.grid_fitness, RF.span_curve, RF.station_profiles)
+    }
+    sagjax.measure(rec2, image=img2)
+    after = {f: f._cache_size() for f in before}
+    assert after == before
+
+
+def test_results_do_not_depend_on_global_x64_flag():
+    """sagjax scopes float64 itself: the user's flag is untouched and irrelevant."""
+    _, img, rec = paper_view(18)
+    assert not jax.config.jax_enable_x64
+    a = sagjax.measure(rec, image=img)
+    assert not jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", True)
+    try:
+        b = sagjax.measure(rec, image=img)
+        assert jax.config.jax_enable_x64
+    finally:
+        jax.config.update("jax_enable_x64", False)
+    # Identical computation path under the scoped flag: equal to float64 round-off.
+    assert abs(a.sag_m - b.sag_m) <= 1e-9 * a.sag_m
+
+
+def test_clutter_edge_does_not_capture_ridge_but_captures_paper_filter():
+    """The ridge response prefers the thin wire over a strong step edge next to it."""
+    from sagjax import _evidence as ev
+
+    img = np.full((120, 200), 190.0, np.float32)
+    img[60, :] -= 25.0  # a one-pixel wire
+    img[80:, :] -= 90.0  # a roof/horizon edge
+    R = ev.ridge_response(img, 1.2)[:, 100]
+    G = ev.paper_response(img)[:, 100]
+    assert int(np.argmax(R)) == 60
+    assert int(np.argmax(G)) in (79, 80)
