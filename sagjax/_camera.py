@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+from functools import partial
 from typing import Any
 
 import equinox as eqx
@@ -102,9 +103,8 @@ PARAM_NAMES = _STD_NAMES
 # Lens distortion (OpenCV's model) in normalised coordinates (x/z, y/z).
 
 
-def distort_normalized(camera: Camera, xy: Float[Array, "... 2"]) -> Float[Array, "... 2"]:
-    """Apply OpenCV's radial + tangential distortion to ideal normalised points."""
-    k1, k2, p1, p2, k3 = (camera.dist[i] for i in range(5))
+def _distort(dist: Float[Array, "5"], xy: Float[Array, "... 2"]) -> Float[Array, "... 2"]:
+    k1, k2, p1, p2, k3 = (dist[i] for i in range(5))
     x, y = xy[..., 0], xy[..., 1]
     r2 = x * x + y * y
     radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
@@ -113,16 +113,41 @@ def distort_normalized(camera: Camera, xy: Float[Array, "... 2"]) -> Float[Array
     return jnp.stack([xd, yd], axis=-1)
 
 
-def _undistort_one(camera: Camera, xy_d: Float[Array, 2], n_iter: int) -> Float[Array, 2]:
+def distort_normalized(camera: Camera, xy: Float[Array, "... 2"]) -> Float[Array, "... 2"]:
+    """Apply OpenCV's radial + tangential distortion to ideal normalised points."""
+    return _distort(camera.dist, xy)
+
+
+def _solve2(J, b):
+    # 2x2 solve by Cramer's rule: cheaper to compile than a batched LAPACK call.
+    det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
+    return jnp.stack([J[1, 1] * b[0] - J[0, 1] * b[1], J[0, 0] * b[1] - J[1, 0] * b[0]]) / det
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(2,))
+def _undistort_point(dist, xy_d, n_iter):
     # Newton's method on distort(x) = xy_d, started at xy_d. Unlike OpenCV's
     # fixed-point loop it converges in a few steps even for strong barrel
-    # distortion, and unrolling a fixed count keeps it jit/grad friendly.
+    # distortion.
     def step(_, x):
-        f = distort_normalized(camera, x) - xy_d
-        J = jax.jacfwd(lambda z: distort_normalized(camera, z))(x)
-        return x - jnp.linalg.solve(J, f)
+        f = _distort(dist, x) - xy_d
+        J = jax.jacfwd(lambda z: _distort(dist, z))(x)
+        return x - _solve2(J, f)
 
     return jax.lax.fori_loop(0, n_iter, step, xy_d)
+
+
+@_undistort_point.defjvp
+def _undistort_point_jvp(n_iter, primals, tangents):
+    # Implicit function theorem on F(x, dist, xy_d) = distort(x) - xy_d = 0:
+    # dx = J^-1 (d xy_d - dF/d dist . d dist). Differentiating the solution,
+    # not the loop, keeps gradients exact and compilation small.
+    dist, xy_d = primals
+    d_dist, d_xy_d = tangents
+    x = _undistort_point(dist, xy_d, n_iter)
+    J = jax.jacfwd(lambda z: _distort(dist, z))(x)
+    _, dF = jax.jvp(lambda d: _distort(d, x), (dist,), (d_dist,))
+    return x, _solve2(J, d_xy_d - dF)
 
 
 def undistort_normalized(
@@ -131,7 +156,7 @@ def undistort_normalized(
     """Invert `distort_normalized` (Newton iterations; exact to float precision
     within the region where the distortion polynomial is monotonic)."""
     flat = xy_d.reshape(-1, 2)
-    out = jax.vmap(lambda p: _undistort_one(camera, p, n_iter))(flat)
+    out = jax.vmap(lambda p: _undistort_point(camera.dist, p, n_iter))(flat)
     return out.reshape(xy_d.shape)
 
 
