@@ -213,6 +213,7 @@ def _measure_paper(rec, gray, camera, grid_ratio, grid_a) -> R.Measurement:
             "grid_best_index": fit.best_index,
             "n_columns": fit.n_columns,
             "evidence_px": fit.evidence_px,
+            "timings_s": dict(fit.timings_s),
             "profile": {"sag_ratio": fit.grid_ratio, "fitness": fit.grid_fitness},
         },
         fit=fit,

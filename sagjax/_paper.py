@@ -53,6 +53,7 @@ class PaperFit:
     n_columns: int
     evidence_px: int  # pixels whose evidence was computed
     ends_px: np.ndarray
+    timings_s: dict
 
 
 def _ratio_to_a(camera, ends_px, ranges_m):
@@ -96,6 +97,9 @@ def fit_paper(
     else:
         ratios = DEFAULT_RATIO_GRID if grid_ratio is None else np.asarray(grid_ratio, np.float64)
         a_values = ratios * a_per_ratio
+    import time
+
+    t_start = time.perf_counter()
     H, W = gray.shape
     x_lo, x_hi = np.sort(np.asarray(ends_px)[:, 0])
     cols = np.arange(int(np.ceil(x_lo)), int(np.floor(x_hi)) + 1, dtype=np.float64)
@@ -124,7 +128,9 @@ def fit_paper(
             keys.append((iy, int(ix)))
     keys_arr = np.array(keys, np.int64).reshape(-1, 2)
     keys_arr = keys_arr[(keys_arr[:, 1] >= 0) & (keys_arr[:, 1] * T < W)]
+    t_ev = time.perf_counter()
     G = ev.build_tiled_map(gray, keys_arr, ev.paper_response, ev.PAPER_MARGIN_PX)
+    t_ev = time.perf_counter() - t_ev
 
     J = np.zeros(len(a_values))
     for i in range(0, len(a_values), chunk):
@@ -140,7 +146,9 @@ def fit_paper(
     else:
         curve = np.stack([dense_cols, rows_best], axis=1)
     _, S, _ = span_frame(ends_cam(camera, ends, ranges))
+    t_total = time.perf_counter() - t_start
     return PaperFit(
+        timings_s={"evidence": t_ev, "search": t_total - t_ev},
         a_per_m=a_best,
         sag_m=float(ratios[best] * S),
         sag_ratio=float(ratios[best]),
