@@ -287,6 +287,7 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
             "span_m": fit.summary["span_m"],
             "height_difference_m": fit.summary["height_difference_m"],
             "fitness_seed": fit.fitness_seed,
+            "polish": fit.polish,
             "iterations": fit.iterations,
             "solver_results": fit.solver_results,
             "end_shift_px": moved,

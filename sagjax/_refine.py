@@ -40,10 +40,13 @@ from ._geometry import image_curve_px, k_from_sag_ratio, span_summary
 
 # Scales (px) of the full-resolution ridge maps, coarse to fine. 1.2 px
 # matches a sub-pixel wire blurred by a typical phone PSF (0.6-1.5 px).
-FINE_SIGMAS_PX = (2.0, 1.2)
+FINE_SIGMAS_PX = (2.0,)  # smoothed-fitness BFGS at full resolution
+STATION_SIGMA_PX = 1.2  # ridge map for the wire points and the final polish
 COARSE_SIGMA_PX = 1.0  # on the reduced image
 COARSE_TARGET_PX = 1000  # reduced image's longer side
-GRID_RATIO = np.linspace(0.0, 0.3, 601)
+# Step 1e-3 moves mid-span by < 1 reduced pixel for any curve that fits the
+# reduced image; the coarse refinement then goes continuous.
+GRID_RATIO = np.linspace(0.0, 0.3, 301)
 # Weight of the evidence against the click prior: losing all the fitness costs
 # as much as moving one end by sqrt(2 * 50) = 10 click sigmas.
 EVIDENCE_WEIGHT = 50.0
@@ -61,8 +64,9 @@ def _pow2_at_least(n: float, lo: int = 256, hi: int = 16384) -> int:
 
 def n_samples_for(width_px: int, height_px: int) -> int:
     """Samples along a curve: depends on the image size only (no per-record
-    recompilation), at most ~0.7 px apart for any curve inside the image."""
-    return _pow2_at_least(1.5 * (width_px + height_px) / 0.7)
+    recompilation); <= 0.8 px apart for a curve as long as 1.3x the image's
+    longer side (a sagging span across the whole frame is ~1.1x)."""
+    return _pow2_at_least(1.3 * max(width_px, height_px) / 0.8)
 
 
 # ----------------------------------------------------------------------------
@@ -149,14 +153,19 @@ def refine(
     ends_clicked,
     click_sigma_px,
     k_per_px,
+    sigma_px,
     n: int,
-    max_steps: int = 128,
+    max_steps: int = 64,
 ):
     """BFGS over (k, end offsets) from the seed `span.ends_px`, k0.
 
     Offsets are measured from the clicked ends (`ends_clicked`): the click
     prior and the tanh bound always refer to what the operator clicked.
     `k_per_px` scales the k step so one unit moves mid-span about 1 px.
+    `sigma_px` is the evidence map's smoothing scale (full px): the loss is
+    divided by its expected curvature, ~EVIDENCE_WEIGHT / sigma^2 per px^2, so
+    that BFGS's identity initial Hessian is about right and its first steps
+    neither overshoot nor crawl.
     """
     bound = END_BOUND_SIGMAS * click_sigma_px
     off0 = span.ends_px - ends_clicked
@@ -177,11 +186,14 @@ def refine(
     J0 = fitness_of(u0)
     scale = EVIDENCE_WEIGHT / jnp.maximum(J0, 1e-6)
 
+    norm = sigma_px**2 / EVIDENCE_WEIGHT
+
     def loss(u, _):
         _, off = unpack(u)
-        return -scale * fitness_of(u) + 0.5 * jnp.sum((off / click_sigma_px) ** 2)
+        return norm * (-scale * fitness_of(u) + 0.5 * jnp.sum((off / click_sigma_px) ** 2))
 
-    solver = optx.BFGS(rtol=1e-7, atol=1e-7)
+    # Parameters are in ~pixel units: 1e-4 is ~1e-3 px; the polish finishes.
+    solver = optx.BFGS(rtol=1e-4, atol=1e-4)
     sol = optx.minimise(loss, solver, u0, max_steps=max_steps, throw=False)
     J1 = fitness_of(sol.value)
     # Never return something worse than the seed.
@@ -226,6 +238,32 @@ def stations_along(curve_px: np.ndarray, spacing_px: float = STATION_SPACING_PX,
     nrm = np.hypot(tx, ty)
     normals = np.stack([-ty / nrm, tx / nrm], axis=1)
     return np.stack([x, y], axis=1), normals, si / L
+
+
+N_SEGMENTS = 16
+
+
+def _segment_support(offs, prof, t_frac, bg_med, bg_mad, snr_min) -> float:
+    """Share of N_SEGMENTS equal parts of the curve whose MEAN cross-profile has
+    a clear ridge on the curve (|offset| <= 1.5 px, its own maximum, SNR >= snr_min
+    against the background scatter shrunk by sqrt(stations in the segment)).
+
+    Averaging over a segment lets a faint but real wire count as present while a
+    gap (occlusion, a curve off the wire) still shows: a single station's SNR
+    would refuse faint wires the curve fit pins down perfectly.
+    """
+    seg = np.minimum((t_frac * N_SEGMENTS).astype(int), N_SEGMENTS - 1)
+    near = np.abs(offs) <= 1.5
+    good = 0
+    for i in range(N_SEGMENTS):
+        rows = prof[seg == i]
+        if len(rows) == 0:
+            continue
+        mean = rows.mean(axis=0)
+        peak = mean[near].max()
+        snr = (peak - bg_med) / (bg_mad / np.sqrt(len(rows)))
+        good += bool(snr >= snr_min and peak >= mean.max() - 1e-9)
+    return good / N_SEGMENTS
 
 
 @dataclass(frozen=True)
@@ -278,13 +316,74 @@ def analyse_stations(maps: Maps, curve_px: np.ndarray, snr_min: float = 5.0) -> 
     return StationReport(
         offsets_px=off,
         supported=supported,
-        support_fraction=float(supported.mean()),
+        support_fraction=_segment_support(offs, prof, tf, bg_med, bg_mad, snr_min),
         residual_rms_px=rms,
         peak_snr_median=float(np.median(snr)),
         points_px=pts,
         normals=normals,
         t_frac=tf,
     )
+
+
+def nearest_t(curve_px: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Curve parameter t of the points of `curve_px` (uniform in t) nearest to `pts`."""
+    n = len(curve_px)
+    j = np.empty(len(pts), np.int64)
+    for i0 in range(0, len(pts), 64):  # chunks bound the (m, n) distance matrix
+        d = np.sum((curve_px[None, :, :] - pts[i0 : i0 + 64, None, :]) ** 2, axis=2)
+        j[i0 : i0 + 64] = np.argmin(d, axis=1)
+    j0 = np.clip(j, 0, n - 2)
+    a, b = curve_px[j0], curve_px[j0 + 1]
+    u = np.clip(np.sum((pts - a) * (b - a), 1) / np.maximum(np.sum((b - a) ** 2, 1), 1e-12), 0, 1)
+    return (j0 + u) / (n - 1)
+
+
+def wire_points(stations: StationReport, curve_px: np.ndarray, max_n: int = MAX_STATIONS):
+    """Padded (t, wire px, normals, weights) of the supported stations."""
+    ok = stations.supported & np.isfinite(stations.offsets_px)
+    pts = stations.points_px[ok] + stations.offsets_px[ok, None] * stations.normals[ok]
+    t = nearest_t(curve_px, stations.points_px[ok])
+    m = len(t)
+    pad = max_n - m
+    w = np.concatenate([np.ones(m), np.zeros(pad)])
+    t = np.concatenate([t, np.full(pad, 0.5)])
+    pts = np.concatenate([pts, np.zeros((pad, 2))])
+    nrm = np.concatenate([stations.normals[ok], np.tile([[0.0, 1.0]], (pad, 1))])
+    return t, pts, nrm, w
+
+
+@partial(jax.jit, static_argnames=("model",))
+def polish(
+    model: str,
+    camera: Camera,
+    span: Span,
+    k0,
+    ends_clicked,
+    click_sigma_px,
+    t_wire,
+    wire_px,
+    normals,
+    weights,
+    wire_sigma_px,
+):
+    """Levenberg-Marquardt on the wire points (distance along the normal) and
+    the click prior: the sub-pixel finish after the smoothed-fitness BFGS."""
+
+    def resid(z, _):
+        ends = z[1:].reshape(2, 2)
+        p = image_curve_px(
+            model, camera, ends, span.ranges_m, z[0], t_wire, span.roll_deg, span.pitch_deg
+        )
+        rw = weights * jnp.sum((wire_px - p) * normals, axis=1) / wire_sigma_px
+        rc = (ends - ends_clicked).ravel() / click_sigma_px
+        return jnp.concatenate([rw, rc])
+
+    z0 = jnp.concatenate([jnp.atleast_1d(k0), span.ends_px.ravel()])
+    sol = optx.least_squares(
+        resid, optx.LevenbergMarquardt(rtol=1e-9, atol=1e-9), z0, max_steps=50, throw=False
+    )
+    r = resid(sol.value, None)
+    return sol.value[0], sol.value[1:].reshape(2, 2), r, sol.stats["num_steps"], sol.result
 
 
 # ----------------------------------------------------------------------------
@@ -310,6 +409,7 @@ class RefineFit:
     evidence_px: int
     timings_s: dict[str, float]
     fine_maps: Maps
+    polish: dict
 
 
 def _reduce(gray: np.ndarray) -> tuple[np.ndarray, float]:
@@ -387,14 +487,25 @@ def fit_refine(
 
     iters, codes = [], []
 
-    def run(maps, span_seed, k_seed, n_pts):
-        out = refine(model, camera, span_seed, maps, k_seed, ends_clicked, sigma, k_per_px, n_pts)
+    def run(maps, span_seed, k_seed, n_pts, sigma_map_px):
+        out = refine(
+            model,
+            camera,
+            span_seed,
+            maps,
+            k_seed,
+            ends_clicked,
+            sigma,
+            k_per_px,
+            jnp.asarray(sigma_map_px, jnp.float64),
+            n_pts,
+        )
         iters.append(int(out.steps))
         codes.append(_result_name(out.result))
         return out
 
     # 3. refine on the reduced map.
-    out = run(coarse, span, jnp.asarray(k_grid[best]), n_coarse)
+    out = run(coarse, span, jnp.asarray(k_grid[best]), n_coarse, COARSE_SIGMA_PX * f)
     fitness_seed_coarse = float(out.fitness_seed)
     timings["coarse_refine"] = time.perf_counter() - tick - sum(timings.values())
 
@@ -418,30 +529,93 @@ def fit_refine(
         fine = tiled_maps(tm)
         timings[f"fine_evidence_{s_px:g}px"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        out = run(fine, seed_span, out.k, n)
+        out = run(fine, seed_span, out.k, n, s_px)
         seed_span = eqx.tree_at(lambda s: s.ends_px, span, out.ends_px)
         timings[f"fine_refine_{s_px:g}px"] = time.perf_counter() - t0
 
+    # 5. wire points on the finest map, then the least-squares polish
+    # (twice: the second pass drops stations beyond 3 robust sigmas).
     t0 = time.perf_counter()
-    curve = np.asarray(span_curve(model, camera, seed_span, out.k, n))
+    tm = ev.build_tiled_map(
+        gray,
+        keys,
+        partial(ev.ridge_response, sigma_px=STATION_SIGMA_PX),
+        ev.ridge_margin_px(STATION_SIGMA_PX),
+        min_slots=min_slots,
+    )
+    fine = tiled_maps(tm)
+    timings[f"fine_evidence_{STATION_SIGMA_PX:g}px"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    k_fit, ends_fit = out.k, out.ends_px
+    curve = np.asarray(span_curve(model, camera, seed_span, k_fit, n))
+    J_before_polish = float(_fitness_jit(fine, jnp.asarray(curve)))
+    stations = analyse_stations(fine, curve)
+    polish_info = {"applied": False}
+    if stations.supported.sum() >= 10:
+        tw, wp, nr, w = wire_points(stations, curve)
+        sig = max(float(stations.residual_rms_px), 0.05)
+        k_p, e_p = k_fit, ends_fit
+        for _ in range(2):
+            k_p, e_p, r, steps, res = polish(
+                model,
+                camera,
+                eqx.tree_at(lambda s: s.ends_px, span, e_p),
+                k_p,
+                ends_clicked,
+                sigma,
+                jnp.asarray(tw),
+                jnp.asarray(wp),
+                jnp.asarray(nr),
+                jnp.asarray(w),
+                jnp.asarray(sig),
+            )
+            rw = np.asarray(r)[: len(w)] * sig
+            used = w > 0
+            mad = 1.4826 * np.median(np.abs(rw[used])) + 1e-3
+            w = np.where(np.abs(rw) <= 3.0 * mad, w, 0.0)
+            sig = max(float(np.sqrt(np.sum(w * rw**2) / max(w.sum() - 5, 1))), 0.05)
+        iters.append(int(steps))
+        codes.append(_result_name(res))
+        p_span = eqx.tree_at(lambda s: s.ends_px, span, e_p)
+        p_curve = np.asarray(span_curve(model, camera, p_span, k_p, n))
+        J_p = float(_fitness_jit(fine, jnp.asarray(p_curve)))
+        bound_ok = bool(
+            np.all(
+                np.abs(np.asarray(e_p) - np.asarray(ends_clicked))
+                <= END_BOUND_SIGMAS * click_sigma_px
+            )
+        )
+        # Keep the polish unless it clearly loses evidence or leaves the click bound.
+        if J_p >= 0.98 * J_before_polish and bound_ok and float(k_p) >= 0:
+            k_fit, ends_fit, curve, seed_span = k_p, e_p, p_curve, p_span
+            stations = analyse_stations(fine, curve)
+            polish_info = {"applied": True}
+        polish_info |= {
+            "fitness_before": J_before_polish,
+            "fitness_after": J_p,
+            "wire_points": int(w.sum()),
+            "wire_sigma_px": sig,
+        }
+    timings["polish"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     # "Before" = the grid's best curve through the clicked ends, on the same map
     # as "after", so the two numbers compare.
     grid_seed = span_curve(model, camera, span, jnp.asarray(k_grid[best]), n)
     J_seed_fine = float(_fitness_jit(fine, grid_seed))
-    stations = analyse_stations(fine, curve)
+    J_final = float(_fitness_jit(fine, jnp.asarray(curve)))
     summary = {
         k: float(v)
         for k, v in span_summary(
-            model, camera, seed_span.ends_px, span.ranges_m, out.k, span.roll_deg, span.pitch_deg
+            model, camera, seed_span.ends_px, span.ranges_m, k_fit, span.roll_deg, span.pitch_deg
         ).items()
     }
     timings["stations"] = time.perf_counter() - t0
     return RefineFit(
         model=model,
-        k=float(out.k),
-        ends_px=np.asarray(out.ends_px),
+        k=float(k_fit),
+        ends_px=np.asarray(ends_fit),
         curve_px=curve,
-        fitness=float(out.fitness),
+        fitness=J_final,
         fitness_seed=float(J_seed_fine),
         grid_ratio=ratios,
         grid_fitness=J,
@@ -451,6 +625,7 @@ def fit_refine(
         solver_results=codes,
         stations=stations,
         summary=summary | {"coarse_fitness_seed": fitness_seed_coarse, "reduction": f},
+        polish=polish_info,
         evidence_px=tm.covered_px,
         timings_s=timings,
         fine_maps=fine,

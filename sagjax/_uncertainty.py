@@ -38,6 +38,7 @@ import optimistix as optx
 from . import _result as R
 from ._camera import PARAM_NAMES, Camera
 from ._geometry import image_curve_px, span_summary
+from ._refine import nearest_t
 
 # Layout of the full parameter vector.
 NAMES = (
@@ -124,18 +125,6 @@ def log_prob(problem: Problem, theta):
 # Building the problem from a refine fit.
 
 
-def _nearest_t(curve_px: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Curve parameter t (uniform samples of `curve_px`) nearest to each point."""
-    n = len(curve_px)
-    d = np.linalg.norm(curve_px[None, :, :] - pts[:, None, :], axis=2)
-    j = np.argmin(d, axis=1)
-    # Refine within the segment by projection.
-    j0 = np.clip(j, 0, n - 2)
-    a, b = curve_px[j0], curve_px[j0 + 1]
-    u = np.clip(np.sum((pts - a) * (b - a), 1) / np.maximum(np.sum((b - a) ** 2, 1), 1e-12), 0, 1)
-    return (j0 + u) / (n - 1)
-
-
 def _autocorr_inflation(res: np.ndarray, max_lag: int = 10) -> float:
     """m / N_eff for a residual sequence (Geyer-style initial positive sum)."""
     r = res - res.mean()
@@ -156,7 +145,7 @@ def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
     ok = st.supported & np.isfinite(st.offsets_px)
     wire = st.points_px[ok] + st.offsets_px[ok, None] * st.normals[ok]
     dense = np.asarray(fit.curve_px)
-    t = _nearest_t(dense, st.points_px[ok])
+    t = nearest_t(dense, st.points_px[ok])
     mean = np.zeros(N_THETA)
     std = np.zeros(N_THETA)
     mean[_K], std[_K] = fit.k, np.inf
