@@ -43,7 +43,7 @@ from ._geometry import image_curve_px, k_from_sag_ratio, span_summary
 FINE_SIGMAS_PX = (2.0,)  # smoothed-fitness BFGS at full resolution
 STATION_SIGMA_PX = 1.2  # ridge map for the wire points and the final polish
 COARSE_SIGMA_PX = 1.0  # on the reduced image
-COARSE_TARGET_PX = 1000  # reduced image's longer side
+COARSE_TARGET_PX = 2000  # reduced image's longer side: faint wires survive a 2-3x reduction
 # Step 1e-3 moves mid-span by < 1 reduced pixel for any curve that fits the
 # reduced image; the coarse refinement then goes continuous.
 GRID_RATIO = np.linspace(0.0, 0.3, 301)
@@ -74,12 +74,20 @@ def n_samples_for(width_px: int, height_px: int) -> int:
 
 
 class Maps(eqx.Module):
-    """Evidence to sample: a dense reduced map or a tiled full-resolution one."""
+    """Evidence to sample: a dense reduced map or a tiled full-resolution one.
+
+    `sat` caps the response smoothly (sat * tanh(R / sat)) before averaging, so
+    that a short, very strong feature (a horizon band, a roof line the curve
+    grazes) cannot outweigh a faint wire that runs the whole way: the fitness
+    rewards evidence that is CONSISTENT along the curve. It is set from the
+    map's own background level (`SAT_OVER_BACKGROUND` x its median).
+    """
 
     dense: jax.Array | None
     scale: float  # full px per dense px
     index: jax.Array | None
     tiles: jax.Array | None
+    sat: jax.Array
 
     def sample(self, pts_px):
         if self.dense is not None:
@@ -87,18 +95,26 @@ class Maps(eqx.Module):
         return ev.sample_tiled(self.index, self.tiles, pts_px)
 
 
+SAT_OVER_BACKGROUND = 8.0
+
+
+def _saturation(values: np.ndarray) -> float:
+    v = values[values > 0]
+    return float(SAT_OVER_BACKGROUND * max(np.median(v) if v.size else 1.0, 1e-3))
+
+
 def dense_maps(response: np.ndarray, scale: float) -> Maps:
-    return Maps(jnp.asarray(response), float(scale), None, None)
+    return Maps(jnp.asarray(response), float(scale), None, None, jnp.asarray(_saturation(response)))
 
 
 def tiled_maps(tm: ev.TiledMap) -> Maps:
     index, tiles = tm.arrays()
-    return Maps(None, 1.0, index, tiles)
+    return Maps(None, 1.0, index, tiles, jnp.asarray(_saturation(tm.tiles[1 : tm.n_used + 1])))
 
 
 def curve_fitness(maps: Maps, pts_px: jax.Array) -> jax.Array:
     """Arc-length-weighted mean evidence along a polyline (N x 2, full px)."""
-    vals = maps.sample(pts_px)
+    vals = maps.sat * jnp.tanh(maps.sample(pts_px) / maps.sat)
     seg = jnp.linalg.norm(jnp.diff(pts_px, axis=0), axis=1)
     w = jnp.concatenate([seg[:1], seg[1:] + seg[:-1], seg[-1:]]) * 0.5
     return jnp.sum(vals * w) / jnp.maximum(jnp.sum(w), 1e-9)
