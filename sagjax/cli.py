@@ -106,10 +106,22 @@ def _cmd_measure(args) -> int:
                     raise MeasureError(
                         f"--plot {out} would overwrite an input file; choose another name."
                     )
-                from .plot import overlay
+                from . import plot
 
-                overlay(m, rec, out)
+                plot.overlay(m, rec, out)
                 d["plot"] = str(out)
+                # Companion figures beside the overlay: fitness profile, and the
+                # budget / posterior where uncertainty was computed.
+                extra = {"profile": plot.fitness_profile}
+                if m.budget:
+                    extra["budget"] = plot.budget_bars
+                if m.uncertainty and "mcmc" in m.uncertainty:
+                    extra["posterior"] = plot.posterior
+                for tag, fn in extra.items():
+                    p = out.with_name(f"{out.stem}_{tag}{out.suffix or '.png'}")
+                    if p.resolve() not in inputs:
+                        fn(m, p)
+                        d[f"plot_{tag}"] = str(p)
         except (RecordError, ImageError, MeasureError, ValueError, OSError) as e:
             d = R.error_result(str(e), args.method, args.model or "", str(path)).to_dict()
         failed |= d["status"] != "ok"
