@@ -437,10 +437,11 @@ def _reduce(gray: np.ndarray) -> tuple[np.ndarray, float]:
     return small, float(f)
 
 
-def _rival_share(grid_ratio, J, best, min_sep_ratio):
-    """Highest local maximum of J farther than `min_sep_ratio` from the best, / J[best]."""
+def _rival_peak(grid_ratio, J, best, min_sep_ratio) -> tuple[int, float]:
+    """Index and share (J / J[best]) of the highest local maximum of J farther
+    than `min_sep_ratio` from the best; (-1, 0.0) if none."""
     if J[best] <= 0:
-        return 0.0
+        return -1, 0.0
     interior = (J[1:-1] >= J[:-2]) & (J[1:-1] >= J[2:])
     peaks = np.flatnonzero(interior) + 1
     if J[0] > J[1]:
@@ -449,8 +450,9 @@ def _rival_share(grid_ratio, J, best, min_sep_ratio):
         peaks = np.append(peaks, len(J) - 1)
     far = peaks[np.abs(grid_ratio[peaks] - grid_ratio[best]) > min_sep_ratio]
     if len(far) == 0:
-        return 0.0
-    return float(J[far].max() / J[best])
+        return -1, 0.0
+    j = int(far[np.argmax(J[far])])
+    return j, float(J[j] / J[best])
 
 
 def fit_refine(
@@ -498,7 +500,7 @@ def fit_refine(
     J = np.asarray(grid_fitness(model, camera, span, coarse, jnp.asarray(k_grid), n_coarse))
     best = int(np.argmax(J))
     # Rivals must differ by more than ~3 reduced pixels at mid-span.
-    rival = _rival_share(ratios, J, best, 3.0 * f / max(chord_px, 1.0))
+    rival_idx, rival = _rival_peak(ratios, J, best, 3.0 * f / max(chord_px, 1.0))
     timings["grid"] = time.perf_counter() - tick - sum(timings.values())
 
     iters, codes = [], []
@@ -523,6 +525,23 @@ def fit_refine(
     # 3. refine on the reduced map.
     out = run(coarse, span, jnp.asarray(k_grid[best]), n_coarse, COARSE_SIGMA_PX * f)
     fitness_seed_coarse = float(out.fitness_seed)
+    if rival >= RIVAL_RATIO:
+        # A strong second peak of the grid. With ends clicked a few px off, the
+        # grid often has two peaks that fit either half of the same wire:
+        # refine the rival too, and keep it as a rival only if it converges to
+        # a different curve (> 2 reduced px RMS away).
+        alt = run(coarse, span, jnp.asarray(k_grid[rival_idx]), n_coarse, COARSE_SIGMA_PX * f)
+        a_span = eqx.tree_at(lambda s: s.ends_px, span, alt.ends_px)
+        b_span = eqx.tree_at(lambda s: s.ends_px, span, out.ends_px)
+        ca = np.asarray(span_curve(model, camera, a_span, alt.k, n_coarse))
+        cb = np.asarray(span_curve(model, camera, b_span, out.k, n_coarse))
+        apart_px = float(np.sqrt(np.mean(np.sum((ca - cb) ** 2, axis=1))))
+        if apart_px <= 2.0 * f:
+            rival = 0.0
+        else:
+            if float(alt.fitness) > float(out.fitness):
+                out, alt = alt, out
+            rival = float(alt.fitness) / max(float(out.fitness), 1e-12)
     timings["coarse_refine"] = time.perf_counter() - tick - sum(timings.values())
 
     # 4. full-resolution band, two scales.
