@@ -256,7 +256,9 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
                 "input": NAMES[i],
                 "estimate": float(np.asarray(problem.prior_mean)[i]),
                 "std": float(std[i]),
-                "sensitivity": -c / float(std[i]),
+                # r = (theta - x)/u, so d theta*/dx = C J^T e_i / u and
+                # d sag/dx = (g C J^T)_i / u: the contribution over u.
+                "sensitivity": c / float(std[i]),
                 "contribution_m": abs(c),
             }
         )
