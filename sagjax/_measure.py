@@ -317,4 +317,4 @@ def measure_many(paths, **kw):
     return out
 
 
-__all__ = ["measure", "measure_many", "prepare", "MeasureError", "Path"]
+__all__ = ["measure", "measure_many", "prepare", "MeasureError"]
