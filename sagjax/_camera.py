@@ -103,7 +103,7 @@ PARAM_NAMES = _STD_NAMES
 # Lens distortion (OpenCV's model) in normalised coordinates (x/z, y/z).
 
 
-def _distort(dist: Float[Array, "5"], xy: Float[Array, "... 2"]) -> Float[Array, "... 2"]:
+def _distort(dist: Float[Array, 5], xy: Float[Array, "... 2"]) -> Float[Array, "... 2"]:
     k1, k2, p1, p2, k3 = (dist[i] for i in range(5))
     x, y = xy[..., 0], xy[..., 1]
     r2 = x * x + y * y
