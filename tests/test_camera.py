@@ -95,7 +95,10 @@ def test_no_distortion_matches_paper_eq2_6():
 
 def test_gradients_through_undistortion_are_finite(cam):
     with jax.enable_x64(True):
-        f = lambda p: jnp.sum(pixel_to_ray_cam(cam.with_params(p), jnp.array([[100.0, 200.0]])))
+
+        def f(p):
+            return jnp.sum(pixel_to_ray_cam(cam.with_params(p), jnp.array([[100.0, 200.0]])))
+
         g = jax.grad(f)(cam.params())
         eps = 1e-6
         fd = [
