@@ -113,12 +113,15 @@ def ridge_response(gray: np.ndarray, sigma_px: float) -> np.ndarray:
     Ixy = cv2.sepFilter2D(img, cv2.CV_32F, g1, g1, borderType=b)
     Ix = cv2.sepFilter2D(img, cv2.CV_32F, g1, g, borderType=b)
     Iy = cv2.sepFilter2D(img, cv2.CV_32F, g, g1, borderType=b)
-    half_tr = 0.5 * (Ixx + Iyy)
-    disc = np.sqrt((0.5 * (Ixx - Iyy)) ** 2 + Ixy**2)
-    lam = np.maximum(half_tr + disc, disc - half_tr)  # max(lambda_max, -lambda_min)
-    grad = np.sqrt(Ix**2 + Iy**2)
-    s = np.float32(sigma_px)
-    return np.maximum(s * s * lam - np.float32(_EDGE_WEIGHT) * s * grad, 0.0)
+    # max(lambda_max, -lambda_min) = disc + |trace / 2|, with
+    # disc = sqrt(((Ixx - Iyy) / 2)^2 + Ixy^2). OpenCV's element-wise ops are
+    # multithreaded and avoid NumPy's temporaries on multi-megapixel crops.
+    s = float(sigma_px)
+    disc = cv2.magnitude(cv2.subtract(Ixx, Iyy) * np.float32(0.5), Ixy)
+    half_tr = cv2.absdiff(cv2.add(Ixx, Iyy) * np.float32(0.5), 0.0)
+    grad = cv2.magnitude(Ix, Iy)
+    r = cv2.addWeighted(cv2.add(disc, half_tr), s * s, grad, -_EDGE_WEIGHT * s, 0.0)
+    return cv2.max(r, 0.0)
 
 
 # ----------------------------------------------------------------------------

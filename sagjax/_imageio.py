@@ -497,13 +497,18 @@ def _float_message(path: Path, dtype) -> str:
     )
 
 
-def read_gray(path: str | Path, *, pixel_grid: str = "displayed") -> tuple[np.ndarray, ImageInfo]:
+def read_gray(
+    path: str | Path, *, pixel_grid: str = "displayed", keep_uint8: bool = False
+) -> tuple[np.ndarray, ImageInfo]:
     """Read a photo as grey levels on a 0..255 scale, in a known pixel grid.
 
     Args:
         path: Image file (JPEG, PNG, TIFF, WebP, ... anything OpenCV decodes).
         pixel_grid: ``"displayed"`` (default; EXIF orientation applied, as viewers show it)
             or ``"stored"`` (the pixel array as stored in the file). See the module docstring.
+        keep_uint8: return 8-bit files as uint8 (same 0..255 scale, no float copy): the
+            estimators convert only the crops they filter, which saves a full-image pass
+            and 4x the memory on a 25 MP photo. 16-bit files are still returned as float32.
 
     Returns:
         ``(gray, info)``: ``gray`` is a C-contiguous float32 array of shape (height, width),
@@ -528,8 +533,13 @@ def read_gray(path: str | Path, *, pixel_grid: str = "displayed") -> tuple[np.nd
         raise ImageError(_float_message(path, img.dtype))
     view, stored_w, stored_h = _to_grid(img, header, decoded_grid, pixel_grid, path)
     # One pass does the float conversion and the 16-bit scaling.
-    gray = np.empty(view.shape, dtype=np.float32)
-    if scale is None:
+    if keep_uint8 and scale is None:
+        gray = np.ascontiguousarray(view)
+    else:
+        gray = np.empty(view.shape, dtype=np.float32)
+    if gray.dtype == np.uint8:
+        pass
+    elif scale is None:
         np.copyto(gray, view)
     else:
         np.divide(view, scale, out=gray)

@@ -46,14 +46,17 @@ def _as_record(record) -> Record:
 
 
 def prepare(record, image: np.ndarray | None = None):
-    """Validated (record, gray image float32 (H, W), camera dict in its grid)."""
+    """Validated (record, gray image (H, W) on a 0..255 scale, uint8 or float32,
+    camera dict in its grid)."""
     rec = _as_record(record)
     cam = dict(rec.camera)
     if image is None:
-        gray, info = read_gray(rec.image_path, pixel_grid=rec.pixel_grid)
+        gray, info = read_gray(rec.image_path, pixel_grid=rec.pixel_grid, keep_uint8=True)
         orientation, stored = info.exif_orientation, (info.stored_width, info.stored_height)
     else:
-        gray = np.ascontiguousarray(image, np.float32)
+        gray = np.asarray(image)
+        if gray.dtype != np.uint8:
+            gray = np.ascontiguousarray(gray, np.float32)
         if gray.ndim != 2:
             raise MeasureError("image must be a 2-D grayscale array (H, W).")
         orientation, stored = 1, (gray.shape[1], gray.shape[0])

@@ -239,8 +239,9 @@ def station_profiles(maps: Maps, pts_px, normals, n_offsets: int):
 
 
 def stations_along(curve_px: np.ndarray, spacing_px: float = STATION_SPACING_PX, max_n: int = 512):
+    """Evenly spaced (in image arc length) points and unit normals of a curve
+    sampled uniformly in t; also each station's arc fraction and its t."""
     max_n = min(max_n, MAX_STATIONS)
-    """Evenly spaced (in image arc length) points and unit normals of a curve."""
     seg = np.linalg.norm(np.diff(curve_px, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     L = s[-1]
@@ -253,7 +254,8 @@ def stations_along(curve_px: np.ndarray, spacing_px: float = STATION_SPACING_PX,
     ty = np.gradient(y)
     nrm = np.hypot(tx, ty)
     normals = np.stack([-ty / nrm, tx / nrm], axis=1)
-    return np.stack([x, y], axis=1), normals, si / L
+    t = np.interp(si, s, np.linspace(0.0, 1.0, len(curve_px)))
+    return np.stack([x, y], axis=1), normals, si / L, t
 
 
 N_SEGMENTS = 16
@@ -291,11 +293,12 @@ class StationReport:
     peak_snr_median: float
     points_px: np.ndarray
     normals: np.ndarray
-    t_frac: np.ndarray
+    t_frac: np.ndarray  # arc-length fraction along the image curve
+    t_curve: np.ndarray  # curve parameter t of each station
 
 
 def analyse_stations(maps: Maps, curve_px: np.ndarray, snr_min: float = 5.0) -> StationReport:
-    pts, normals, tf = stations_along(curve_px)
+    pts, normals, tf, t_curve = stations_along(curve_px)
     n_off = int(round(2 * PROFILE_HALF_PX / PROFILE_STEP_PX)) + 1
     # Pad to a fixed count so jit traces once per process, not per record.
     m = len(pts)
@@ -338,27 +341,15 @@ def analyse_stations(maps: Maps, curve_px: np.ndarray, snr_min: float = 5.0) -> 
         points_px=pts,
         normals=normals,
         t_frac=tf,
+        t_curve=t_curve,
     )
 
 
-def nearest_t(curve_px: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Curve parameter t of the points of `curve_px` (uniform in t) nearest to `pts`."""
-    n = len(curve_px)
-    j = np.empty(len(pts), np.int64)
-    for i0 in range(0, len(pts), 64):  # chunks bound the (m, n) distance matrix
-        d = np.sum((curve_px[None, :, :] - pts[i0 : i0 + 64, None, :]) ** 2, axis=2)
-        j[i0 : i0 + 64] = np.argmin(d, axis=1)
-    j0 = np.clip(j, 0, n - 2)
-    a, b = curve_px[j0], curve_px[j0 + 1]
-    u = np.clip(np.sum((pts - a) * (b - a), 1) / np.maximum(np.sum((b - a) ** 2, 1), 1e-12), 0, 1)
-    return (j0 + u) / (n - 1)
-
-
-def wire_points(stations: StationReport, curve_px: np.ndarray, max_n: int = MAX_STATIONS):
+def wire_points(stations: StationReport, max_n: int = MAX_STATIONS):
     """Padded (t, wire px, normals, weights) of the supported stations."""
     ok = stations.supported & np.isfinite(stations.offsets_px)
     pts = stations.points_px[ok] + stations.offsets_px[ok, None] * stations.normals[ok]
-    t = nearest_t(curve_px, stations.points_px[ok])
+    t = stations.t_curve[ok]
     m = len(t)
     pad = max_n - m
     w = np.concatenate([np.ones(m), np.zeros(pad)])
@@ -432,9 +423,11 @@ def _reduce(gray: np.ndarray) -> tuple[np.ndarray, float]:
     H, W = gray.shape
     f = max(1, int(math.ceil(max(H, W) / COARSE_TARGET_PX)))
     if f == 1:
-        return gray, 1.0
+        return np.asarray(gray, np.float32), 1.0
+    # Resize first (uint8 input stays uint8: a quarter of the memory traffic),
+    # convert the small copy.
     small = cv2.resize(gray, (W // f, H // f), interpolation=cv2.INTER_AREA)
-    return small, float(f)
+    return small.astype(np.float32), float(f)
 
 
 def _rival_peak(grid_ratio, J, best, min_sep_ratio) -> tuple[int, float]:
@@ -587,7 +580,7 @@ def fit_refine(
     stations = analyse_stations(fine, curve)
     polish_info = {"applied": False}
     if stations.supported.sum() >= 10:
-        tw, wp, nr, w = wire_points(stations, curve)
+        tw, wp, nr, w = wire_points(stations)
         sig = max(float(stations.residual_rms_px), 0.05)
         k_p, e_p = k_fit, ends_fit
         for _ in range(2):

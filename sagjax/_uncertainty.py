@@ -38,7 +38,6 @@ import optimistix as optx
 from . import _result as R
 from ._camera import PARAM_NAMES, Camera
 from ._geometry import image_curve_px, span_summary
-from ._refine import nearest_t
 
 # Layout of the full parameter vector.
 NAMES = (
@@ -144,8 +143,7 @@ def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
     st = fit.stations
     ok = st.supported & np.isfinite(st.offsets_px)
     wire = st.points_px[ok] + st.offsets_px[ok, None] * st.normals[ok]
-    dense = np.asarray(fit.curve_px)
-    t = nearest_t(dense, st.points_px[ok])
+    t = st.t_curve[ok]
     mean = np.zeros(N_THETA)
     std = np.zeros(N_THETA)
     mean[_K], std[_K] = fit.k, np.inf
