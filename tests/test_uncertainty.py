@@ -1,0 +1,211 @@
+"""The uncertainty code: log-probability, linear budget, sampler, x64 scoping.
+
+One small rendered span (a 40 m level span seen from ~45 m, 700 x 525 px)
+is measured ONCE with `uncertainty="mcmc"` (short chains) in a module
+fixture; the other tests reuse its fit, so the JAX functions compile once
+(the problem's shapes stay the same for every call below).
+"""
+
+from __future__ import annotations
+
+import cv2
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sagjax import _uncertainty as U
+from sagjax import measure, synth
+from sagjax._camera import camera_from_dict
+from sagjax._measure import prepare
+
+SPEC = synth.with_image_scale(
+    synth.SceneSpec(
+        n_trees=1,
+        n_buildings=0,
+        n_neighbour_phases=0,
+        n_crossing_lines=0,
+        diameter_m=0.02,
+        wire_contrast=70.0,
+    ),
+    0.35,
+)
+MCMC = {"n_steps": 600, "burn": 150, "seed": 3}
+
+
+def _x64() -> bool:
+    return bool(jax.config.read("jax_enable_x64"))
+
+
+@pytest.fixture(scope="module")
+def case():
+    scene = synth.render(SPEC, seed=5)
+    gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE)
+    gray = gray.astype(np.float32)
+    cam = scene.record["camera"]
+    record = dict(
+        scene.record,
+        image="scene.jpg",
+        click_sigma_px=2.0,
+        range_sigma_m=0.05,
+        range_scale_sigma=0.001,
+        camera_std={"fx": 0.002 * cam["fx"], "fy": 0.002 * cam["fy"], "cx": 2.0, "cy": 2.0},
+        level_sigma_deg=[0.2, 0.2],
+    )
+    x64_before = _x64()
+    m = measure(record, image=gray, uncertainty="mcmc", mcmc_options=MCMC)
+    x64_after = _x64()
+    # A 600-step chain may fail the sampler's own 50-tau length check; that
+    # flag is not what these tests are about.
+    assert m.status in ("ok", "uncertainty_unreliable"), m.message
+    assert m.uncertainty is not None and "mcmc" in m.uncertainty
+    rec, _, cam_dict = prepare(record, gray)
+    with jax.enable_x64(True):
+        camera = camera_from_dict(cam_dict)
+        lin = U.linear_budget(m.fit, rec, camera)
+    return {
+        "scene": scene,
+        "m": m,
+        "rec": rec,
+        "camera": camera,
+        "lin": lin,
+        "x64": (x64_before, x64_after),
+    }
+
+
+def test_global_x64_flag_unchanged_by_mcmc(case):
+    before, after = case["x64"]
+    assert after == before
+    assert not after  # the test session runs JAX's default (float32) settings
+
+
+def test_log_prob_and_grad_finite_over_prior_support(case):
+    lin = case["lin"]
+    with jax.enable_x64(True):
+        problem = lin.problem
+        std = np.asarray(problem.prior_std)
+        rng = np.random.default_rng(0)
+        n = 48
+        thetas = np.tile(lin.theta, (n, 1))
+        spread = np.where(np.isfinite(std), std, 0.0)
+        thetas += 2.0 * spread * rng.standard_normal(thetas.shape)  # +-2 sigma of each prior
+        k_sd = 0.2 * abs(lin.theta[0])  # the curve parameter has no prior: +-20 % of it
+        thetas[:, 0] = np.abs(lin.theta[0] + k_sd * rng.standard_normal(n))
+        th = jnp.asarray(thetas)
+        lp, g = jax.jit(jax.vmap(jax.value_and_grad(lambda t: U.log_prob(problem, t))))(th)
+        lp, g = np.asarray(lp), np.asarray(g)
+    assert np.all(np.isfinite(lp))
+    assert np.all(np.isfinite(g))
+    assert np.any(g != 0, axis=1).all()
+    # The optimum is the most probable of them.
+    with jax.enable_x64(True):
+        lp0 = float(U.log_prob(problem, jnp.asarray(lin.theta)))
+    assert lp0 >= lp.max()
+
+
+def test_seeded_sampler_reproduces_interval(case):
+    lin = case["lin"]
+    with jax.enable_x64(True):
+        a = U.run_mcmc(lin, n_steps=200, burn=50, seed=11)
+        b = U.run_mcmc(lin, n_steps=200, burn=50, seed=11)
+        c = U.run_mcmc(lin, n_steps=200, burn=50, seed=12)
+    assert a["interval_95_m"] == b["interval_95_m"]
+    np.testing.assert_array_equal(a["samples_sag_m"], b["samples_sag_m"])
+    assert a["interval_95_m"] != c["interval_95_m"]
+
+
+def _budget_row(lin, name):
+    return next(r for r in lin.budget if r["input"] == name)
+
+
+# (budget input, record field edit, step). Steps are 0.2-0.5 of each stated
+# u: small enough that the curvature of sag(theta*) is negligible in a central
+# difference (its error is O(h^2)), large enough to stay far above the
+# solver's tolerance (LM rtol 1e-10).
+FD_CASES = [
+    ("range 1 (m)", lambda r, h: r.with_(ranges_m=r.ranges_m + np.array([h, 0.0])), 0.01),
+    ("range 2 (m)", lambda r, h: r.with_(ranges_m=r.ranges_m + np.array([0.0, h])), 0.01),
+    ("end 1 x (px)", lambda r, h: r.with_(ends_px=r.ends_px + np.array([[h, 0.0], [0.0, 0.0]])), 0.5),
+    ("end 2 y (px)", lambda r, h: r.with_(ends_px=r.ends_px + np.array([[0.0, 0.0], [0.0, h]])), 0.5),
+    ("pitch (deg)", lambda r, h: r.with_(pitch_deg=r.pitch_deg + h), 0.05),
+    ("roll (deg)", lambda r, h: r.with_(roll_deg=r.roll_deg + h), 0.05),
+    ("camera fx", lambda r, h: r.with_(camera=dict(r.camera, fx=r.camera["fx"] + h)), 0.5),
+]
+
+
+@pytest.mark.parametrize("name,edit,h", FD_CASES, ids=[c[0] for c in FD_CASES])
+def test_linear_sensitivity_matches_finite_difference(case, name, edit, h):
+    """Re-solving the same fit (same wire points) with one input moved by +-h
+    must move the sag by sensitivity x h, sign included.
+
+    Tolerance: 1 % of the sensitivity, or a mismatch worth < 0.1 % of u(sag)
+    over the input's stated u. The implicit-function derivative is exact to
+    first order for a fixed wire scale; the finite difference also re-estimates
+    the wire scale from the new residuals, which couples at first order but
+    weakly, plus O(h^2) curvature. Measured here: 0.07 % or better for every
+    row except roll (2 %, a row worth 0.03 % of u).
+    """
+    lin, rec = case["lin"], case["rec"]
+
+    def sag(r):
+        camera = camera_from_dict(r.camera)  # the edit may move an intrinsic
+        return U.linear_budget(case["m"].fit, r, camera).sag_m
+
+    with jax.enable_x64(True):
+        up, dn = sag(edit(rec, +h)), sag(edit(rec, -h))
+    fd = (up - dn) / (2 * h)
+    row = _budget_row(lin, name)
+    assert row["contribution_m"] == pytest.approx(abs(row["sensitivity"]) * row["std"], rel=1e-9)
+    assert np.sign(row["sensitivity"]) == np.sign(fd), (
+        f"{name}: budget sensitivity {row['sensitivity']:.4g} has the opposite sign of the "
+        f"finite difference {fd:.4g} m per unit"
+    )
+    assert row["sensitivity"] == pytest.approx(fd, rel=0.01, abs=1e-3 * lin.std_m / row["std"])
+
+
+def test_range_sensitivities_obey_scale_homogeneity(case):
+    """Scaling both ranges by s scales the whole 3-D scene about the camera
+    centre, which leaves the image unchanged: sag is homogeneous of degree 1
+    in the ranges, so r1 dS/dr1 + r2 dS/dr2 = S (Euler), and the shared range
+    scale's sensitivity equals S as well."""
+    lin, rec = case["lin"], case["rec"]
+    s1 = _budget_row(lin, "range 1 (m)")["sensitivity"]
+    s2 = _budget_row(lin, "range 2 (m)")["sensitivity"]
+    r1, r2 = lin.theta[5:7]
+    assert r1 * s1 + r2 * s2 == pytest.approx(lin.sag_m, rel=0.02)
+    assert _budget_row(lin, "range scale")["sensitivity"] == pytest.approx(lin.sag_m, rel=0.02)
+    _ = rec
+
+
+def test_budget_adds_up_to_the_linear_std(case):
+    lin = case["lin"]
+    total = np.sqrt(sum(r["contribution_m"] ** 2 for r in lin.budget))
+    # Prior rows and wire rows are orthogonal pieces of g^T C J^T: their
+    # squares sum to g^T C g exactly.
+    assert total == pytest.approx(lin.std_m, rel=1e-6)
+
+
+def test_mcmc_agrees_with_linear_on_a_well_posed_scene(case):
+    """Bounds: with ~600 x 32 draws and tau ~30 the effective sample count is
+    ~600, so the Monte Carlo error of the median is ~0.05 u and of the std
+    ~3 %; the scene is nearly linear (linearity deviation < 0.1 u), so the
+    posterior median must lie within 0.25 u of the linear sag and its std
+    within 15 % of u."""
+    m, lin = case["m"], case["lin"]
+    mc = m.uncertainty["mcmc"]
+    acc = mc["diagnostics"]["acceptance_fraction"]
+    assert 0.15 <= acc <= 0.8
+    assert lin.valid
+    u = lin.std_m
+    assert abs(mc["sag_median_m"] - lin.sag_m) <= 0.25 * u
+    assert mc["sag_std_m"] == pytest.approx(u, rel=0.15)
+    lo, hi = mc["interval_95_m"]
+    assert lo < lin.sag_m < hi
+    # The measurement carries the MCMC numbers and the same linear budget.
+    assert m.sag_std_m == mc["sag_std_m"]
+    assert m.uncertainty["linear"]["std_m"] == pytest.approx(u, rel=1e-9)
+
+
+def test_truth_inside_the_interval(case):
+    lo, hi = case["m"].interval_95_m
+    assert lo <= case["scene"].truth["sag_m"] <= hi
