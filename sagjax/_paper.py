@@ -56,11 +56,12 @@ class PaperFit:
     timings_s: dict
 
 
-def _ratio_to_a(camera, ends_px, ranges_m):
+@jax.jit
+def _paper_span(camera, ends_px, ranges_m):
+    """(a per unit sag/span ratio, horizontal span S): sag = a dy^2/4 = ratio S."""
     _, y, _, _, _ = paper_plane_and_chord(camera, ends_px, ranges_m)
     _, S, _ = span_frame(ends_cam(camera, ends_px, ranges_m))
-    # sag = a dy^2 / 4 = ratio * S
-    return float(4.0 * S / (y[1] - y[0]) ** 2)
+    return 4.0 * S / (y[1] - y[0]) ** 2, S
 
 
 @jax.jit
@@ -68,6 +69,7 @@ def _rows_for(camera: Camera, ends_px, ranges_m, a_values, cols):
     return jax.vmap(lambda a: paper_image_rows(camera, ends_px, ranges_m, a, cols))(a_values)
 
 
+@jax.jit
 def _to_image(camera: Camera, cols, rows):
     """Ideal (pinhole) pixels -> pixels of the real, distorted camera."""
     xy = jnp.stack(
@@ -90,7 +92,7 @@ def fit_paper(
     """Grid search of the paper (see module docstring). Give at most one grid."""
     ends = jnp.asarray(ends_px, jnp.float64)
     ranges = jnp.asarray(ranges_m, jnp.float64)
-    a_per_ratio = _ratio_to_a(camera, ends, ranges)
+    a_per_ratio, S = (float(v) for v in _paper_span(camera, ends, ranges))
     if grid_a_per_m is not None:
         a_values = np.asarray(grid_a_per_m, np.float64)
         ratios = a_values / a_per_ratio
@@ -103,14 +105,22 @@ def fit_paper(
     H, W = gray.shape
     x_lo, x_hi = np.sort(np.asarray(ends_px)[:, 0])
     cols = np.arange(int(np.ceil(x_lo)), int(np.floor(x_hi)) + 1, dtype=np.float64)
+    n_cols = len(cols)
+    # Fixed shapes for jit: columns padded to the image width, a-chunks to `chunk`.
+    cols_pad = np.concatenate([cols, np.full(W - n_cols, cols[-1])]) if n_cols < W else cols
     distorted = camera.has_distortion
 
     def pixels(a_chunk):
-        rows = _rows_for(camera, ends, ranges, jnp.asarray(a_chunk), jnp.asarray(cols))
+        n_a = len(a_chunk)
+        a_pad = (
+            np.concatenate([a_chunk, np.full(chunk - n_a, a_chunk[-1])]) if n_a < chunk else a_chunk
+        )
+        rows = _rows_for(camera, ends, ranges, jnp.asarray(a_pad), jnp.asarray(cols_pad))
         if distorted:
-            c, r = _to_image(camera, jnp.broadcast_to(jnp.asarray(cols), rows.shape), rows)
-            return np.rint(np.asarray(r)).astype(np.int64), np.rint(np.asarray(c)).astype(np.int64)
-        r = np.asarray(rows)
+            c, r = _to_image(camera, jnp.broadcast_to(jnp.asarray(cols_pad), rows.shape), rows)
+            r, c = np.asarray(r)[:n_a, :n_cols], np.asarray(c)[:n_a, :n_cols]
+            return np.rint(r).astype(np.int64), np.rint(c).astype(np.int64)
+        r = np.asarray(rows)[:n_a, :n_cols]
         return np.rint(r).astype(np.int64), np.broadcast_to(cols.astype(np.int64), r.shape)
 
     # Rows are linear in a (b, c are), so the extreme grid values bound the band
@@ -138,13 +148,16 @@ def fit_paper(
         J[i : i + chunk] = G.lookup_int(r, c).sum(axis=1)
     best = int(np.argmax(J))
     a_best = float(a_values[best])
-    dense_cols = np.linspace(x_lo, x_hi, max(2, int(x_hi - x_lo) + 1))
-    rows_best = np.asarray(paper_image_rows(camera, ends, ranges, a_best, jnp.asarray(dense_cols)))
+    # The curve of a*, one point per image column (fixed shape: no retrace).
+    dense_cols = np.linspace(x_lo, x_hi, W)
+    rows_best = _rows_for(camera, ends, ranges, jnp.full(chunk, a_best), jnp.asarray(dense_cols))
     if distorted:
-        cx_, ry_ = _to_image(camera, jnp.asarray(dense_cols), jnp.asarray(rows_best))
-        curve = np.stack([np.asarray(cx_), np.asarray(ry_)], axis=1)
+        cx_, ry_ = _to_image(
+            camera, jnp.broadcast_to(jnp.asarray(dense_cols), rows_best.shape), rows_best
+        )
+        curve = np.stack([np.asarray(cx_)[0], np.asarray(ry_)[0]], axis=1)
     else:
-        curve = np.stack([dense_cols, rows_best], axis=1)
+        curve = np.stack([dense_cols, np.asarray(rows_best)[0]], axis=1)
     _, S, _ = span_frame(ends_cam(camera, ends, ranges))
     t_total = time.perf_counter() - t_start
     return PaperFit(

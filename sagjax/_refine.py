@@ -661,7 +661,7 @@ def fit_refine(
 
 
 def _result_name(result: optx.RESULTS) -> str:
-    for name in ("successful", "max_steps_reached", "nonlinear_divergence"):
+    for name in ("successful", "nonlinear_max_steps_reached", "nonlinear_divergence"):
         if result == getattr(optx.RESULTS, name, None):
             return name
     return "other"

@@ -316,7 +316,7 @@ def _sag_free_batch(problem: Problem, theta_full, free_idx, z):
     return jax.vmap(lambda zz: sag_of(problem, theta_full.at[free_idx].set(zz)))(z)
 
 
-def run_mcmc(lin: Linear, *, n_walkers=None, n_steps=3000, burn=400, seed=0, progress=False):
+def run_mcmc(lin: Linear, *, n_walkers=None, n_steps=2000, burn=400, seed=0, progress=False):
     import emcee
 
     problem, free_idx = lin.problem, lin.free_idx

@@ -1668,7 +1668,7 @@ def paper_field_span_m(margin_frac: float = _FIELD_MARGIN_FRAC) -> float:
 
 
 def paper_table_views(image_scale: float = 1.0) -> list[PaperView]:
-    """The 23 rows of the paper's Tables 1-3 as scenes with the paper's phone
+    """The 29 rows of the paper's Tables 1-3 as scenes with the paper's phone
     camera (level: roll = pitch = 0), each camera placed so that its distances
     to the two ends equal the reported (d_right, d_left) exactly.
 
