@@ -29,6 +29,12 @@ MIN_CHORD_PX = 100.0
 # with a clear wire under it, and the rival share that makes a fit ambiguous.
 MIN_SUPPORT = 0.6
 RIVAL_MAX = 0.8
+# Scatter of the sub-pixel wire points about the fitted curve above which the
+# fit is refused: a clean wire gives 0.15-0.35 px; a curve that hops between
+# the wire and a conductor 2-3 px beside it, or follows a wire too faint to
+# locate, scatters more. Chosen on benchmarks/broad_set.py (seed 0): it
+# refuses 4 of its 5 "ok but > 1 px off" scenes and 10 of 74 good ones.
+MAX_WIRE_SCATTER_PX = 0.5
 
 
 class MeasureError(ValueError):
@@ -258,6 +264,12 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
                 f"(need {100 * MIN_SUPPORT:.0f} %): occlusion, low contrast or a wrong curve. Retake "
                 "with the wire against the sky, or check the clicks."
             ),
+        )
+    elif np.isfinite(st.residual_rms_px) and st.residual_rms_px > MAX_WIRE_SCATTER_PX:
+        status, msg = R.AMBIGUOUS, (
+            f"the wire points scatter by {st.residual_rms_px:.2f} px about the fitted curve "
+            f"(> {MAX_WIRE_SCATTER_PX} px): a conductor running close beside this one, or a wire "
+            "too faint to locate. Check the overlay picture; a closer or more frontal photo helps."
         )
     elif fit.rival_share >= RIVAL_MAX:
         status, msg = (
