@@ -152,7 +152,10 @@ class TiledMap:
         inside = (rows >= 0) & (cols >= 0) & (iy < ny) & (ix < nx)
         iy_c, ix_c = np.where(inside, iy, 0), np.where(inside, ix, 0)
         slot = np.where(inside, self.index[iy_c, ix_c], 0)
-        return self.tiles[slot, rows - iy_c * T + _APRON, cols - ix_c * T + _APRON] * inside
+        # Outside points read slot 0 (all zero) at a clamped, valid position.
+        ly = np.where(inside, rows - iy_c * T, 0) + _APRON
+        lx = np.where(inside, cols - ix_c * T, 0) + _APRON
+        return self.tiles[slot, ly, lx] * inside
 
     @property
     def covered_px(self) -> int:
