@@ -56,6 +56,11 @@ def prepare(record, image: np.ndarray | None = None):
     camera dict in its grid)."""
     rec = _as_record(record)
     cam = dict(rec.camera)
+    if image is None and rec.image_path is None:
+        raise MeasureError(
+            f"{rec.name}: the record has no 'image'; name the photo file in the record "
+            "or pass the pixels with measure(record, image=array)."
+        )
     if image is None:
         gray, info = read_gray(rec.image_path, pixel_grid=rec.pixel_grid, keep_uint8=True)
         orientation, stored = info.exif_orientation, (info.stored_width, info.stored_height)

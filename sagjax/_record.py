@@ -43,7 +43,7 @@ DEFAULTS = {
 class Record:
     """One span's inputs. Pixels follow OpenCV (x = column, y = row)."""
 
-    image_path: Path
+    image_path: Path | None  # None: the caller passes the pixels to measure(image=...)
     camera: dict[str, Any]
     ends_px: np.ndarray  # (2, 2): [[x1, y1], [x2, y2]]
     ranges_m: np.ndarray  # (2,): camera centre to each attachment point
@@ -103,9 +103,13 @@ def record_from_dict(d: dict[str, Any], base_dir: str | os.PathLike = ".", sourc
     base = Path(base_dir)
 
     image = _need(d, "image", src)
-    if not isinstance(image, str) or not image:
+    if image is None:
+        # Allowed for in-memory use: measure(record, image=array).
+        image_path = None
+    elif not isinstance(image, str) or not image:
         raise RecordError(f"{src}: 'image' must be a file name (relative to the record's folder).")
-    image_path = Path(image) if os.path.isabs(image) else base / image
+    else:
+        image_path = Path(image) if os.path.isabs(image) else base / image
 
     cam = _need(d, "camera", src)
     try:
@@ -181,7 +185,9 @@ def record_from_dict(d: dict[str, Any], base_dir: str | os.PathLike = ".", sourc
     truth = d.get("truth")
     if truth is not None and not isinstance(truth, dict):
         raise RecordError(f"{src}: 'truth' must be an object like {{\"sag_m\": 3.193}}.")
-    name = d.get("name") or (Path(source).stem if source else image_path.stem)
+    name = d.get("name") or (
+        Path(source).stem if source else (image_path.stem if image_path else "record")
+    )
     return Record(
         image_path=image_path,
         camera={k: v for k, v in cam.items()},
