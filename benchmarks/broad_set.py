@@ -29,7 +29,12 @@ it sits on a step edge (one-sided intensity change across the curve rather
 than a ridge), whether the deviation is at an occluded part of the wire or
 only near the ends.
 
-Run: `python benchmarks/broad_set.py [--n 120] [--seed 0] [--quick]`.
+Run: `python benchmarks/broad_set.py [--n 120] [--seed 0] [--quick]` (about
+12-25 min for 120 scenes on 2 busy cores; `--quick` = 12 scenes and overwrites
+the same result files). `--only 5,48` reruns single scenes (prints, writes their
+pictures, leaves the result files alone); `--report-only` rebuilds the markdown
+from the stored JSON, e.g. after adding notes to REVIEWED from looking at the
+pictures (notes are tied to the sagjax sources hash in REVIEW_LIBRARY).
 """
 
 from __future__ import annotations
@@ -73,12 +78,82 @@ ZOOM_FACTOR = 3
 # Other conductors in the pictures: neighbour phases blue, neutral magenta, crossing lines cyan.
 CLUTTER_BGR = {"neighbour": (255, 80, 0), "neutral": (255, 0, 255), "crossing": (255, 255, 0)}
 
-# Visual review of failure pictures, keyed by (set seed, n, scene index). Each
-# note was written by a person looking at the picture of the run dated in
-# REVIEW_DATE; it is shown only if that scene still fails, and marked as a
-# review so a reader can tell it from the automatic diagnosis.
-REVIEW_DATE = ""
-REVIEWED: dict[tuple[int, int], str] = {}
+# Visual review of failure pictures, keyed by (set seed, scene index). Each
+# note was written by a person looking at the picture of the run with the
+# sagjax sources REVIEW_LIBRARY (results did not change between two runs on
+# sources bdacb7d4... and 21d2720c...). It is shown only if that scene still
+# fails, and flagged as possibly stale when the sources differ.
+REVIEW_LIBRARY = "21d2720c247ce5a8"
+# Scenes whose (refused) candidate ran along a horizon band or a roof edge.
+REVIEW_EDGE_SCENES = {6, 20, 29, 76, 82, 116}
+REVIEWED: dict[tuple[int, int], str] = {
+    (0, 2): "Wire visible only as a faint line; two neighbour phases within 3-4 px. The fit runs "
+    "1-4 px below the truth, pulled onto the roof of the small house at mid-span.",
+    (0, 5): "True wire (0.17 px) invisible; candidate is a much flatter curve through open sky "
+    "above the tree. Correct refusal; the paper's grid was closer (2.2 px) and said ok.",
+    (0, 6): "True wire (0.2 px, a neighbour phase on top of it) invisible; candidate runs inside "
+    "the dark horizon band (road/hedge strip) over the middle third. Correct refusal.",
+    (0, 15): "Sky scene, wire 0.22 px barely visible; candidate sags 30 px too deep into the tree "
+    "crown at mid-span. Correct refusal (the paper raised IndexError here).",
+    (0, 17): "Wire 0.09 px, invisible; candidate sags 200 px into the ground bands below the "
+    "horizon. Correct refusal.",
+    (0, 20): "Wire barely visible between two neighbours; candidate runs along the dark band "
+    "under the horizon. Correct refusal.",
+    (0, 25): "Correct over most of the span; near the left crossarm the fit bends 2-3 px onto "
+    "the crossarm / neighbour insulator. Refused (support 0.56).",
+    (0, 29): "Candidate runs just under the dark horizon band (the step between band and ground) "
+    "over the middle of the span; wire hidden among three neighbours. Correct refusal.",
+    (0, 33): "Correct curve (0.45 px) but +0.8 % sag; refused at support 0.50: neighbours and the "
+    "neutral on the same crossarms crowd the station profiles.",
+    (0, 39): "Wire 0.15 px invisible in the sky; candidate is a flatter curve on cloud texture. "
+    "Correct refusal.",
+    (0, 40): "CONFIDENT WRONG: a neighbour phase runs 2.4 px above the wire over the whole span; "
+    "the fit lies between the two (merged ridge), status ok with support 0.75, sag -0.8 %.",
+    (0, 41): "Fit 1-2 px below the truth, towards a neighbour 3 px away, where the wire crosses "
+    "the dark hill; refused (support 0.44).",
+    (0, 45): "Wire 0.12 px invisible; candidate is a flat curve through the sky. Correct refusal.",
+    (0, 46): "Correct curve (0.17 px, a clear 1.7 px wire); refused at support 0.56 because the "
+    "wire loses its contrast where it crosses the big tree crowns.",
+    (0, 47): "CONFIDENT WRONG (borderline, 1.04 px): a neighbour 2 px from the wire; fit between "
+    "them, status ok with support 0.88, sag +0.6 %.",
+    (0, 48): "CONFIDENT WRONG: neighbour 3 px from the wire; fit 1.4 px off towards it, left end "
+    "slid 2 px; status ok with support 0.75, sag -1.4 %. The paper method hit 0.19 px here.",
+    (0, 51): "Fit 2-4 px above the truth where the wire crosses the tree crown at mid-span "
+    "(neighbour 9 px below). Refused no_evidence (support 0.12).",
+    (0, 55): "Correct curve (0.20 px); refused ambiguous (rival 0.99): a neighbour leaves the "
+    "same crossarm and diverges at mid-span, a genuine second curve through the same ends.",
+    (0, 58): "CONFIDENT WRONG: neighbour 2.1 px above the wire over the whole span; fit between "
+    "the two, status ok with support 0.62, sag -1.7 %.",
+    (0, 60): "Fit 3 px above the truth, between it and a neighbour 3 px away, where the wires "
+    "cross the roof at mid-span; the true curve scores 2x higher (search miss).",
+    (0, 65): "Correct curve (0.90 px) but sag -1.6 %; refused ambiguous (rival 0.84): "
+    "neighbours at +-2 to 5 px all give clear ridges.",
+    (0, 69): "Correct curve (0.04 px, sag +0.02 %), no other conductor; refused at support 0.38 "
+    "because the 0.3 px wire is faint (ridge about half the noise sigma per pixel).",
+    (0, 76): "Wire invisible; candidate sags into the ground under the horizon band. Correct "
+    "refusal.",
+    (0, 81): "Fit 1-2 px below the truth, towards a neighbour 3 px away, on a faint sky wire; "
+    "refused (support 0.50).",
+    (0, 82): "Wire 0.10 px invisible; candidate sags to just above the dark ground band. Correct "
+    "refusal.",
+    (0, 85): "Fit 3 px below the truth, between the wire and a neighbour 6 px away, through the "
+    "tree crowns; the true curve scores 1.5x higher (search miss). The paper hit 0.18 px.",
+    (0, 88): "Fit 2 px above the truth onto a neighbour 2.6 px away; refused no_evidence.",
+    (0, 89): "Fit 1-2 px off among three neighbours and the neutral on a faint sky wire; "
+    "refused (rival 0.95).",
+    (0, 91): "Fit leaves the truth at the left crossarm and runs 1-2 px above it; refused "
+    "(support 0.44).",
+    (0, 93): "Wire hidden among three neighbours, faint; candidate is nearly the straight chord "
+    "(sag -97 %). Correct refusal.",
+    (0, 106): "Correct curve (0.46 px) yet sag +2.4 %; refused at support 0.31 (faint wire, "
+    "neighbour 7 px away).",
+    (0, 107): "Correct curve (0.23 px) on a faint 0.16 px wire; refused no_evidence at support "
+    "0.19.",
+    (0, 108): "CONFIDENT WRONG: neighbour 1.9 px from the wire; fit follows it, worst near the "
+    "right insulator; status ok, support 0.62, sag +0.4 %.",
+    (0, 116): "Wire 0.17 px faint; candidate sags towards the roof edge of the right-hand "
+    "building. Correct refusal.",
+}
 
 
 # ----------------------------------------------------------------------------
@@ -173,6 +248,33 @@ def edge_vs_ridge(gray: np.ndarray, curve: np.ndarray, offset_px: float = 3.0) -
 
 # ----------------------------------------------------------------------------
 # One scene.
+
+
+def fitness_truth_over_fit(gray: np.ndarray, truth_px: np.ndarray, curve_px: np.ndarray):
+    """The library's own fitness (`_refine.curve_fitness` on a ridge map at its
+    station scale, computed densely on a crop around both curves) of the true
+    centreline over that of the fitted curve. Above 1 the truth scored higher
+    and the search never reached it; below 1 the fitness itself prefers the
+    wrong curve. Uses private helpers, so None if they change."""
+    try:
+        import jax.numpy as jnp
+
+        from sagjax import _evidence as ev
+        from sagjax import _refine as rf
+
+        both = np.concatenate([truth_px, curve_px])
+        both = both[np.all(np.isfinite(both), axis=1)]
+        H, W = gray.shape
+        x0, y0 = np.maximum(np.floor(both.min(0)).astype(int) - 20, 0)
+        x1, y1 = np.minimum(np.ceil(both.max(0)).astype(int) + 21, [W, H])
+        resp = ev.ridge_response(gray[y0:y1, x0:x1], rf.STATION_SIGMA_PX)
+        maps = rf.dense_maps(resp, 1.0)
+        off = np.array([x0, y0], float)
+        jt = float(rf.curve_fitness(maps, jnp.asarray(truth_px - off)))
+        jf = float(rf.curve_fitness(maps, jnp.asarray(curve_px - off)))
+        return jt / jf if jf > 0 else None
+    except Exception:  # private API moved: leave the diagnostic out
+        return None
 
 
 def visibility(truth: dict, gray: np.ndarray, noise_std: float) -> dict:
@@ -356,8 +458,9 @@ def diagnose(m, row: dict, truth: dict, gray: np.ndarray, noise_std: float, vis:
         and (not follows or follows[0][0] < 0.5)
     )
     out["nearest_conductor"] = vis["nearest_conductor"]
-    g = row.get("grid_true_over_best")
-    out["grid_true_over_best"] = g
+    out["grid_true_over_best"] = row.get("grid_true_over_best")
+    fr = fitness_truth_over_fit(gray, tp, curve) if row["curve_rms_px"] > RMS_OK_PX else None
+    out["fitness_truth_over_fit"] = fr
     # One line.
     parts = []
     if m.status != "ok" and row["curve_rms_px"] <= RMS_OK_PX:
@@ -390,10 +493,10 @@ def diagnose(m, row: dict, truth: dict, gray: np.ndarray, noise_std: float, vis:
             f"{100 * off.mean():.0f} % of the curve > 1 px off (max {d.max():.0f} px), following no "
             f"clutter wire; {100 * er_fit['edge_share']:.0f} % of that part on a step edge"
         )
-    if g is not None and row["curve_rms_px"] > RMS_OK_PX:
+    if fr is not None:
         parts.append(
-            f"coarse grid fitness at the true sag = {g:.2f} x the best"
-            + (" (the fitness prefers the wrong curve)" if g < 0.98 else " (the search missed it)")
+            f"library fitness of the true curve = {fr:.2f} x the fitted one's"
+            + (" (the fitness prefers the wrong curve)" if fr < 1 else " (the search missed it)")
         )
     nc = out["nearest_conductor"]
     parts.append(
@@ -640,8 +743,11 @@ def _pf(ok: bool) -> str:
     return "**PASS**" if ok else "**FAIL**"
 
 
-def claims_table(s_ref: dict, s_pap: dict, n: int, edge_captures: list) -> tuple[str, dict]:
-    """The claims table; `edge_captures` = [(scene index, refine status)]."""
+def claims_table(
+    s_ref: dict, s_pap: dict, n: int, edge_captures: list, visual_edges: list | None = None
+) -> tuple[str, dict]:
+    """The claims table; `edge_captures` (automatic test) and `visual_edges`
+    (visual review, None if this run was not reviewed) = [(scene index, refine status)]."""
     hit_ok = s_ref["hit_rate"] >= HIT_RATE_MIN
     med_ok = s_ref["median_abs_sag_error_pct_ok"]
     med_all = s_ref["median_abs_sag_error_pct_all_candidates"]
@@ -651,7 +757,10 @@ def claims_table(s_ref: dict, s_pap: dict, n: int, edge_captures: list) -> tuple
         "claim2_median_sag_ok": med_ok is not None and med_ok <= SAG_MEDIAN_MAX_PCT,
         "claim2_median_sag_all": med_all is not None and med_all <= SAG_MEDIAN_MAX_PCT,
         "claim3_confident_wrong": cw_ok,
-        "claim4_no_edge_capture": not edge_captures,
+        "claim4_no_edge_capture": not any(
+            st == "ok" for _, st in edge_captures + (visual_edges or [])
+        ),
+        "claim4_strict": not edge_captures and not visual_edges,
     }
     rows = [
         "| # | claim | target | refine (measured) | verdict | paper (comparison) |",
@@ -671,12 +780,32 @@ def claims_table(s_ref: dict, s_pap: dict, n: int, edge_captures: list) -> tuple
         f"{100 * s_ref['confident_wrong_rate']:.1f} % ({s_ref['confident_wrong']}/{n}); trimmed ends: "
         f"{s_ref['confident_wrong_trimmed']}/{n} | {_pf(cw_ok)} | "
         f"{100 * s_pap['confident_wrong_rate']:.1f} % ({s_pap['confident_wrong']}/{n}) |",
-        f"| 4 | step edges never capture the fit (automatic edge test on failures) | 0 scenes | "
-        f"{len(edge_captures)} scene(s)"
-        f"{': ' + ', '.join(f'#{i} ({st})' for i, st in edge_captures) if edge_captures else ''} | "
+        f"| 4a | no reported (ok) result captured by a step edge | 0 scenes | "
+        f"{sum(st == 'ok' for _, st in edge_captures)} (automatic test; visual review: "
+        f"{'n/a' if visual_edges is None else sum(st == 'ok' for _, st in visual_edges)}) | "
         f"{_pf(verdict['claim4_no_edge_capture'])} | |",
+        f"| 4b | strict: no candidate at all (refused ones too) on a step edge or band | 0 scenes | "
+        f"automatic test {len(edge_captures)}"
+        f"{': ' + ', '.join(f'#{i} ({st})' for i, st in edge_captures) if edge_captures else ''}; "
+        "visual review "
+        + (
+            "n/a"
+            if visual_edges is None
+            else f"{len(visual_edges)}"
+            + (": " + ", ".join(f"#{i} ({st})" for i, st in visual_edges) if visual_edges else "")
+        )
+        + f" | {_pf(verdict['claim4_strict'])} | |",
     ]
     return "\n".join(rows), verdict
+
+
+def visual_edge_list(rows: list[dict], library: dict | None) -> list | None:
+    """[(index, status)] of failures whose candidate the visual review saw on a
+    horizon band or roof edge; None if this run's pictures were not reviewed."""
+    if not library or library.get("sagjax_sources_sha256") != REVIEW_LIBRARY:
+        return None
+    status = {r["index"]: r["refine"]["status"] for r in rows if r.get("failure")}
+    return [(i, status[i]) for i in sorted(REVIEW_EDGE_SCENES) if i in status]
 
 
 def breakdown_table(rows: list[dict]) -> str:
@@ -700,7 +829,7 @@ def breakdown_table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
-def failure_list(rows: list[dict], seed: int) -> str:
+def failure_list(rows: list[dict], seed: int, library: dict | None = None) -> str:
     fails = [r for r in rows if r.get("failure")]
     if not fails:
         return "No failures."
@@ -721,7 +850,9 @@ def failure_list(rows: list[dict], seed: int) -> str:
         diag = r["diagnosis"]["text"]
         note = REVIEWED.get((seed, r["index"]))
         if note:
-            diag += f" **Visual review ({REVIEW_DATE}):** {note}"
+            stale = library and library.get("sagjax_sources_sha256") != REVIEW_LIBRARY
+            tag = "Visual review (earlier sources, check the picture)" if stale else "Visual review"
+            diag += f" **{tag}:** {note}"
         out.append(
             f"| #{r['index']} | {r['failure']} | {a['status']} | {_fmt(a['sag_error_pct'], '+.2f')} % | "
             f"{a['curve_rms_px']:.2f} ({a['curve_rms_trimmed_px']:.2f}) px | "
@@ -745,9 +876,9 @@ def mechanisms(rows: list[dict]) -> str:
         f = r["diagnosis"].get("follows") or []
         return bool(f) and f[0]["kind"] == kind and f[0]["share_of_off_part"] >= 0.5
 
-    g = [r["refine"].get("grid_true_over_best") for r in wrong]
-    prefers = sum(x is not None and x < 0.98 for x in g)
-    missed = sum(x is not None and x >= 0.98 for x in g)
+    g = [r["diagnosis"].get("fitness_truth_over_fit") for r in wrong]
+    prefers = sum(x is not None and x < 1 for x in g)
+    missed = sum(x is not None and x >= 1 for x in g)
     vis_lo = sum(r["visibility"]["true_ridge_over_noise"] < 1 for r in wrong)
     lines = [
         f"- {len(fails)} failures: {len(lost)} correct curves refused (lost answers; by status "
@@ -757,9 +888,10 @@ def mechanisms(rows: list[dict]) -> str:
         f"{sum(follows(r, 'neutral') for r in wrong)} the neutral, "
         f"{sum(follows(r, 'crossing') for r in wrong)} a crossing line, "
         f"{sum(bool(r['diagnosis'].get('edge_capture')) for r in wrong)} a step edge (automatic test).",
-        f"- Wrong curves, refine's coarse grid: in {prefers} the fitness at the true sag/span is "
-        f"below the best (the fitness itself prefers the wrong curve), in {missed} it is not (the "
-        "search or the refinement lost the truth).",
+        f"- Wrong curves, the library's own fitness (ridge map at the station scale, "
+        f"`_refine.curve_fitness`): in {prefers} the true centreline scores lower than the fitted "
+        f"curve (the fitness itself prefers the wrong curve), in {missed} higher (the grid search "
+        "or the refinement never reached the truth).",
         f"- Wrong curves with the true wire's ridge below the noise sigma (ridge/noise < 1): {vis_lo}.",
     ]
     return "\n".join(lines)
@@ -803,7 +935,9 @@ def markdown(rows, s_ref, s_pap, verdict_table, args, wall_s, library=None) -> s
         f"one-sided intensity step across at least {100 * EDGE_SHARE_MIN:.0f} % of that part "
         f"(|I(+3 px) - I(-3 px)| > {EDGE_STEP_RATIO:g}x the ridge contrast and > "
         f"{EDGE_STEP_MIN_GRAY:g} gray). A scene that passes claim 1 was by "
-        "definition not captured; a refused scene whose candidate sat on an edge still counts.",
+        "definition not captured. 4a counts reported results only; 4b also the candidate curves of "
+        "refused scenes (the visual review is of this run's failure pictures, see REVIEWED in the "
+        "script).",
         "",
         refusal_honesty(rows),
         "",
@@ -841,7 +975,7 @@ def markdown(rows, s_ref, s_pap, verdict_table, args, wall_s, library=None) -> s
         "native-pixel zooms (raw | overlay) on the true wire and on the fitted curve at the "
         "largest deviation.",
         "",
-        failure_list(rows, args.seed),
+        failure_list(rows, args.seed, library),
         "",
     ]
     return "\n".join(text)
@@ -897,7 +1031,12 @@ def report_only() -> int:
     rows = data["scenes"]
     args = argparse.Namespace(**data["args"])
     s_ref, s_pap = data["summary"]["refine"], data["summary"]["paper"]
-    table, _ = claims_table(s_ref, s_pap, len(rows), [tuple(e) for e in data["edge_captures"]])
+    edges = [tuple(e) for e in data["edge_captures"]]
+    table, verdict = claims_table(
+        s_ref, s_pap, len(rows), edges, visual_edge_list(rows, data.get("library"))
+    )
+    data["verdict"] = verdict
+    (RESULTS / f"{NAME}.json").write_text(json.dumps(data, indent=1))
     md = markdown(rows, s_ref, s_pap, table, args, data["wall_time_s"], data.get("library"))
     m = data["machine"]
     head = (
@@ -964,7 +1103,9 @@ def main(argv=None) -> int:
         for r in rows
         if r.get("diagnosis", {}).get("edge_capture")
     ]
-    table, verdict = claims_table(s_ref, s_pap, len(rows), edge)
+    table, verdict = claims_table(
+        s_ref, s_pap, len(rows), edge, visual_edge_list(rows, fingerprint)
+    )
     md = markdown(rows, s_ref, s_pap, table, args, wall, fingerprint)
     data = {
         "args": {"n": args.n, "seed": args.seed, "quick": args.quick},

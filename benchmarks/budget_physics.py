@@ -62,10 +62,20 @@ def wide_camera(like: dict) -> dict:
     """Same sensor size as `like`, horizontal field of view WIDE_HFOV_DEG."""
     W, H = like["width"], like["height"]
     f = (W / 2) / math.tan(math.radians(WIDE_HFOV_DEG / 2))
-    return {"fx": f, "fy": f, "cx": (W - 1) / 2, "cy": (H - 1) / 2, "width": W, "height": H, "dist": [0.0] * 5}
+    return {
+        "fx": f,
+        "fy": f,
+        "cx": (W - 1) / 2,
+        "cy": (H - 1) / 2,
+        "width": W,
+        "height": H,
+        "dist": [0.0] * 5,
+    }
 
 
-def placed(base: synth.SceneSpec, distance_m: float, oblique_deg: float, camera: dict) -> synth.SceneSpec:
+def placed(
+    base: synth.SceneSpec, distance_m: float, oblique_deg: float, camera: dict
+) -> synth.SceneSpec:
     """`base`'s span seen from `distance_m` (horizontal, to midspan) at
     `oblique_deg` from the span's normal, camera 1.5 m high, yawed to the
     bisector of the two ends and pitched to centre the wire vertically."""
@@ -80,7 +90,9 @@ def placed(base: synth.SceneSpec, distance_m: float, oblique_deg: float, camera:
     bis = dl / np.linalg.norm(dl) + dr / np.linalg.norm(dr)
     yaw = math.degrees(math.atan2(bis[1], bis[0]))
     low = mid - np.array([0.0, 0.0, base.sag_m])
-    elev = [math.degrees(math.atan2(p[2] - pos[2], np.linalg.norm((p - pos)[:2]))) for p in (a, b, low)]
+    elev = [
+        math.degrees(math.atan2(p[2] - pos[2], np.linalg.norm((p - pos)[:2]))) for p in (a, b, low)
+    ]
     pitch = 0.5 * (max(elev) + min(elev))
     # No neighbour phases in the sweep: they are clutter, not geometry, and in
     # a first run they made two of the ten sweep views "ambiguous". A 20 mm
@@ -122,7 +134,9 @@ GROUPS = (
 
 def run_case(label: str, spec: synth.SceneSpec, range_sigma_m: float, seed: int = 1) -> dict:
     scene = synth.render(spec, seed=seed)
-    gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE).astype(np.float32)
+    gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE).astype(
+        np.float32
+    )
     rec = record_for(scene, range_sigma_m)
     t0 = time.perf_counter()
     m = measure(rec, image=gray, uncertainty="linear")
@@ -131,7 +145,12 @@ def run_case(label: str, spec: synth.SceneSpec, range_sigma_m: float, seed: int 
         "range_sigma_m": range_sigma_m,
         "ranges_m": scene.truth["ranges_m"],
         "distance_to_midspan_m": float(
-            np.linalg.norm((np.asarray(spec.position_m) - 0.5 * (np.asarray(spec.end1_m) + np.asarray(spec.end2_m)))[:2])
+            np.linalg.norm(
+                (
+                    np.asarray(spec.position_m)
+                    - 0.5 * (np.asarray(spec.end1_m) + np.asarray(spec.end2_m))
+                )[:2]
+            )
         ),
         "camera_fx_px": spec.camera["fx"],
         "image_px": [spec.camera["width"], spec.camera["height"]],
@@ -145,7 +164,10 @@ def run_case(label: str, spec: synth.SceneSpec, range_sigma_m: float, seed: int 
         return out
     lin = m.uncertainty["linear"]
     u = lin["std_m"]
-    shares = {g: sum(r["contribution_m"] ** 2 for r in m.budget if f(r["input"])) / u**2 for g, f in GROUPS}
+    shares = {
+        g: sum(r["contribution_m"] ** 2 for r in m.budget if f(r["input"])) / u**2
+        for g, f in GROUPS
+    }
     sens = {r["input"]: r["sensitivity"] for r in m.budget}
     r1, r2 = rec["ranges_m"]
     euler = (r1 * sens.get("range 1 (m)", 0.0) + r2 * sens.get("range 2 (m)", 0.0)) / lin["sag_m"]
@@ -200,21 +222,32 @@ def cases(quick: bool):
     for d in (35.0, 60.0, 100.0):  # the span does not fit the paper lens nearer
         out.append((f"frontal {d:.0f} m, paper camera", placed(base, d, 0.0, paper_cam), 0.05))
     out.append(("oblique 45 deg 35 m, paper camera", placed(base, 35.0, 45.0, paper_cam), 0.05))
-    out.append(("oblique 45 deg 35 m, paper camera, range 0.50 m", placed(base, 35.0, 45.0, paper_cam), 0.50))
+    out.append(
+        (
+            "oblique 45 deg 35 m, paper camera, range 0.50 m",
+            placed(base, 35.0, 45.0, paper_cam),
+            0.50,
+        )
+    )
     return out
 
 
 def markdown(rows: list[dict]) -> str:
     L = [
+        "Command: `python benchmarks/budget_physics.py"
+        + (" --quick" if len(rows) <= 3 else "")
+        + "`\n",
         "Paper field span (31.6 m, sag 3.193 m) rendered by `sagjax.synth`; record = true inputs, "
         "stated u: click 2 px, fx/fy 0.2 % of f, cx/cy 2 px, levelling 0.2 deg, range as listed. "
-        "`measure(..., uncertainty=\"linear\")`. Shares are of u^2(sag).\n",
+        '`measure(..., uncertainty="linear")`. Shares are of u^2(sag).\n',
         "| case | d (m, to midspan) | range u (m) | status | u(sag) (mm) | u/sag | ranges | clicks | camera | levelling | wire | top rows (contribution, mm) | (r1 s1 + r2 s2)/sag | range rows mm (symmetric-view expectation) | fy row mm (S u(fy)/fy) | end 1 x row mm (2 S/span r1 u/f) |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         if "u_m" not in r:
-            L.append(f"| {r['case']} | {r['distance_to_midspan_m']:.0f} | {r['range_sigma_m']:.2f} | {r['status']} | | | | | | | | {r['message'][:80]} | | | | |")
+            L.append(
+                f"| {r['case']} | {r['distance_to_midspan_m']:.0f} | {r['range_sigma_m']:.2f} | {r['status']} | | | | | | | | {r['message'][:80]} | | | | |"
+            )
             continue
         s = r["variance_shares"]
         top = "; ".join(f"{n} {1000 * c:.1f}" for n, c in r["top"][:3])
@@ -247,7 +280,13 @@ def main(argv=None) -> int:
         try:
             r = run_case(label, spec, rs)
         except ValueError as e:  # the span does not fit this view
-            r = {"case": label, "range_sigma_m": rs, "status": "not rendered", "message": str(e), "distance_to_midspan_m": float("nan")}
+            r = {
+                "case": label,
+                "range_sigma_m": rs,
+                "status": "not rendered",
+                "message": str(e),
+                "distance_to_midspan_m": float("nan"),
+            }
         rows.append(r)
         print(label, r["status"], r.get("u_m"), r.get("variance_shares"), flush=True)
     name = "budget_physics_quick" if args.quick else "budget_physics"

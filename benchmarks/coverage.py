@@ -181,7 +181,9 @@ def scene_summary(spec, scene) -> dict:
 
 
 def run_trial(i: int, spec, seed: int, use_mcmc: bool, mcmc_options: dict | None) -> dict:
-    spec = synth.with_image_scale(spec, TARGET_PX / max(spec.camera["width"], spec.camera["height"]))
+    spec = synth.with_image_scale(
+        spec, TARGET_PX / max(spec.camera["width"], spec.camera["height"])
+    )
     scene = synth.render(spec, seed=i)
     gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE)
     gray = gray.astype(np.float32)
@@ -339,7 +341,11 @@ def _range_class(r) -> str:
 
 def _distance_class(r) -> str:
     d = r["scene"]["distance_m"]
-    return "< 5 m (lab)" if d < 5 else ("5-60 m" if d < 60 else ("60-150 m" if d < 150 else ">= 150 m"))
+    return (
+        "< 5 m (lab)"
+        if d < 5
+        else ("5-60 m" if d < 60 else ("60-150 m" if d < 150 else ">= 150 m"))
+    )
 
 
 def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
@@ -357,13 +363,17 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
         "mcmc_chain_valid": _cov([r for r in mc if r["mcmc"]["valid"]], _mc_iv),
     }
     width = {
-        "linear_mean_rel": float(np.mean([np.diff(_lin_iv(r))[0] / r["true_sag_m"] for r in with_iv]))
+        "linear_mean_rel": float(
+            np.mean([np.diff(_lin_iv(r))[0] / r["true_sag_m"] for r in with_iv])
+        )
         if with_iv
         else None,
         "mcmc_mean_rel": float(np.mean([np.diff(_mc_iv(r))[0] / r["true_sag_m"] for r in mc]))
         if mc
         else None,
-        "linear_median_rel": float(np.median([np.diff(_lin_iv(r))[0] / r["true_sag_m"] for r in with_iv]))
+        "linear_median_rel": float(
+            np.median([np.diff(_lin_iv(r))[0] / r["true_sag_m"] for r in with_iv])
+        )
         if with_iv
         else None,
     }
@@ -434,14 +444,22 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
         "by_range_sigma_linear": by(_range_class, with_iv, _lin_iv),
         "by_range_sigma_mcmc": by(_range_class, mc, _mc_iv),
         "by_distance_linear": by(_distance_class, with_iv, _lin_iv),
-        "by_lab_field_linear": by(lambda r: "lab" if r["scene"]["lab"] else "field", with_iv, _lin_iv),
+        "by_lab_field_linear": by(
+            lambda r: "lab" if r["scene"]["lab"] else "field", with_iv, _lin_iv
+        ),
         "by_clutter_linear": by(
-            lambda r: "clutter conductors" if r["scene"]["n_clutter_conductors"] else "no clutter conductor",
+            lambda r: (
+                "clutter conductors"
+                if r["scene"]["n_clutter_conductors"]
+                else "no clutter conductor"
+            ),
             with_iv,
             _lin_iv,
         ),
         "by_distortion_linear": by(
-            lambda r: "distorted lens" if r["scene"]["has_distortion"] else "no distortion", with_iv, _lin_iv
+            lambda r: "distorted lens" if r["scene"]["has_distortion"] else "no distortion",
+            with_iv,
+            _lin_iv,
         ),
         "by_linear_valid_flag": by(
             lambda r: "valid" if r["linear"]["valid"] else "flagged invalid", with_iv, _lin_iv
@@ -462,8 +480,12 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
             "delta_over_u_p90": float(np.quantile(np.maximum(dl, dh), 0.9)),
             "mcmc_std_over_linear_std_median": float(np.median(ratio)),
             "mcmc_std_over_linear_std_p05_p95": np.quantile(ratio, [0.05, 0.95]).tolist(),
-            "acceptance_median": float(np.median([r["mcmc"]["diagnostics"]["acceptance_fraction"] for r in mc])),
-            "chain_over_tau_median": float(np.median([r["mcmc"]["diagnostics"]["chain_over_tau"] for r in mc])),
+            "acceptance_median": float(
+                np.median([r["mcmc"]["diagnostics"]["acceptance_fraction"] for r in mc])
+            ),
+            "chain_over_tau_median": float(
+                np.median([r["mcmc"]["diagnostics"]["chain_over_tau"] for r in mc])
+            ),
             "share_chain_valid": float(np.mean([r["mcmc"]["valid"] for r in mc])),
         }
     top_counts: dict[str, int] = {}
@@ -489,14 +511,16 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
         "splits": splits,
         "top_input_counts": top_counts,
         "linear_vs_mcmc": lvm_sum,
-        "seconds_per_trial_median": float(np.median([r["seconds"] for r in rows])) if rows else None,
+        "seconds_per_trial_median": float(np.median([r["seconds"] for r in rows]))
+        if rows
+        else None,
     }
     return data, _markdown(data)
 
 
 def _markdown(d: dict) -> str:
     c = d["coverage"]
-    L = []
+    L = [f"Command: `{d['meta']['command']}` (the header's rerun line names the result file).\n"]
     L.append(
         f"Synthetic trials (`synth.broad_set`, seed {d['meta']['seed']}, longer side {TARGET_PX} px): "
         f"{d['n_scenes']} scenes drawn, {d['n_with_interval']} gave an interval, "
@@ -505,7 +529,7 @@ def _markdown(d: dict) -> str:
     )
     L.append("## Coverage of the 95 % interval (target 93-97 %)\n")
     L.append("| interval | coverage (Wilson 95 % band) |\n|---|---|")
-    L.append(f"| MCMC (`uncertainty=\"mcmc\"`) | {_fmt_cov(c['mcmc'])} |")
+    L.append(f'| MCMC (`uncertainty="mcmc"`) | {_fmt_cov(c["mcmc"])} |')
     L.append(f"| MCMC, chain passed its own checks | {_fmt_cov(c['mcmc_chain_valid'])} |")
     L.append(f"| linear, not flagged invalid | {_fmt_cov(c['linear_valid'])} |")
     L.append(f"| linear, all | {_fmt_cov(c['linear_all'])} |")
@@ -519,9 +543,13 @@ def _markdown(d: dict) -> str:
     L.append("| status | scenes |\n|---|---|")
     for k, v in sorted(d["statuses"].items(), key=lambda kv: -kv[1]):
         L.append(f"| {k} | {v} ({100 * v / d['n_scenes']:.0f} %) |")
-    L.append(f"\nLinear interval flagged invalid by its own linearity check: {_pct(d['share_linear_flagged_invalid'])} of the trials with an interval.\n")
+    L.append(
+        f"\nLinear interval flagged invalid by its own linearity check: {_pct(d['share_linear_flagged_invalid'])} of the trials with an interval.\n"
+    )
     L.append("## z = (estimate - truth) / std (should be ~N(0, 1))\n")
-    L.append("| | n | mean | std | robust std (MAD) | share abs(z) > 2 | share abs(z) > 3 |\n|---|---|---|---|---|---|---|")
+    L.append(
+        "| | n | mean | std | robust std (MAD) | share abs(z) > 2 | share abs(z) > 3 |\n|---|---|---|---|---|---|---|"
+    )
     for name, z in (("linear", d["z_linear"]), ("MCMC", d["z_mcmc"])):
         if z["n"]:
             L.append(
@@ -539,7 +567,11 @@ def _markdown(d: dict) -> str:
     L.append(
         f"Slope of the actual error on the error predicted with the library's `sensitivity` values: "
         f"{sp['slope_error_on_library_prediction']:+.2f} (should be +1; "
-        + ("used as reported)." if sp["sensitivity_sign_used"] > 0 else "NEGATIVE: the library's sensitivity sign is flipped, the split below uses -sensitivity).")
+        + (
+            "used as reported)."
+            if sp["sensitivity_sign_used"] > 0
+            else "NEGATIVE: the library's sensitivity sign is flipped, the split below uses -sensitivity)."
+        )
         + "\n"
     )
     L.append("| part | n | mean | std | robust std | share abs > 2 |\n|---|---|---|---|---|---|")
@@ -549,10 +581,16 @@ def _markdown(d: dict) -> str:
                 f"| {name} | {z['n']} | {z['mean']:.2f} | {z['std']:.2f} | {z['robust_std_mad']:.2f} | "
                 f"{100 * z['share_abs_gt_2']:.1f} % |"
             )
-    L.append("\nPer input: RMS over trials of (sensitivity x actual error) / u vs RMS of the budget's contribution / u (the two should agree), and the mean (should be ~0).\n")
+    L.append(
+        "\nPer input: RMS over trials of (sensitivity x actual error) / u vs RMS of the budget's contribution / u (the two should agree), and the mean (should be ~0).\n"
+    )
     L.append("| input | RMS actual / u | RMS stated / u | mean actual / u |\n|---|---|---|---|")
-    for k, v in sorted(d["per_input_part_over_u"].items(), key=lambda kv: -kv[1]["rms_stated_over_u"]):
-        L.append(f"| {k} | {v['rms_actual_over_u']:.3f} | {v['rms_stated_over_u']:.3f} | {v['mean_actual_over_u']:+.3f} |")
+    for k, v in sorted(
+        d["per_input_part_over_u"].items(), key=lambda kv: -kv[1]["rms_stated_over_u"]
+    ):
+        L.append(
+            f"| {k} | {v['rms_actual_over_u']:.3f} | {v['rms_stated_over_u']:.3f} | {v['mean_actual_over_u']:+.3f} |"
+        )
     L.append(
         f"\nMedian share of u^2(sag) from wire localisation: {_pct(d['error_split']['median_share_of_variance_from_wire'])}.\n"
     )
@@ -576,12 +614,18 @@ def _markdown(d: dict) -> str:
             f"- acceptance median {lv['acceptance_median']:.2f}, chain / tau median {lv['chain_over_tau_median']:.0f}, "
             f"chains passing their checks {_pct(lv['share_chain_valid'])}\n"
         )
-    L.append(f"Median wall time per scene: {d['seconds_per_trial_median']:.1f} s (measure call only).\n")
+    L.append(
+        f"Median wall time per scene: {d['seconds_per_trial_median']:.1f} s (measure call only).\n"
+    )
     return "\n".join(L)
 
 
 def _pct(x) -> str:
-    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{100 * x:.1f} %"
+    return (
+        "n/a"
+        if x is None or (isinstance(x, float) and not math.isfinite(x))
+        else f"{100 * x:.1f} %"
+    )
 
 
 # ----------------------------------------------------------------------------
@@ -593,9 +637,12 @@ def library_fingerprint() -> dict:
     import hashlib
     import subprocess
 
+    import sagjax
+
+    pkg = Path(sagjax.__file__).resolve().parent  # the copy actually imported
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
-    for p in sorted((root / "sagjax").glob("*.py")):
+    for p in sorted(pkg.glob("*.py")):
         h.update(p.read_bytes())
     try:
         head = subprocess.run(
@@ -603,13 +650,21 @@ def library_fingerprint() -> dict:
         ).stdout.strip()
     except OSError:
         head = ""
-    return {"git_head": head, "sagjax_sources_sha256": h.hexdigest()[:16]}
+    return {"git_head": head, "sagjax_sources_sha256": h.hexdigest()[:16], "sagjax_path": str(pkg)}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--n", type=int, default=None, help="trials with an interval to collect (400; --quick: 20)")
+    ap.add_argument(
+        "--n", type=int, default=None, help="trials with an interval to collect (400; --quick: 20)"
+    )
     ap.add_argument("--max-scenes", type=int, default=None, help="stop after this many scenes")
+    ap.add_argument(
+        "--max-new",
+        type=int,
+        default=None,
+        help="exit after this many new intervals (bounds the JIT cache's memory: resume in a loop)",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="n=20, short chains")
     ap.add_argument("--no-mcmc", action="store_true", help="linear budget only")
@@ -619,7 +674,9 @@ def main(argv=None) -> int:
     n = args.n or (20 if args.quick else 400)
     mcmc_options = dict(QUICK_MCMC) if args.quick else None
     use_mcmc = not args.no_mcmc
-    tag = ("quick_" if args.quick else "") + ("nomcmc_" if args.no_mcmc else "") + f"seed{args.seed}"
+    tag = (
+        ("quick_" if args.quick else "") + ("nomcmc_" if args.no_mcmc else "") + f"seed{args.seed}"
+    )
     ckpt = args.checkpoint or RESULTS / f"coverage_trials_{tag}.jsonl"
     max_scenes = args.max_scenes or 8 * n
     meta = {
@@ -629,7 +686,11 @@ def main(argv=None) -> int:
         "mcmc": use_mcmc,
         "mcmc_settings": "quick: " + json.dumps(QUICK_MCMC) if args.quick else "library defaults",
         "checkpoint": str(ckpt),
-        "command": "python benchmarks/coverage.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        # The command that produces (or resumes) this checkpoint.
+        "command": "python benchmarks/coverage.py"
+        + (" --quick" if args.quick else f" --n {n}")
+        + (f" --seed {args.seed}" if args.seed else "")
+        + (" --no-mcmc" if args.no_mcmc else ""),
     }
     rows = load_trials(ckpt)
     lib = library_fingerprint()
@@ -638,9 +699,12 @@ def main(argv=None) -> int:
         ckpt.parent.mkdir(parents=True, exist_ok=True)
         done = {r["index"] for r in rows}
         specs = synth.broad_set(max_scenes, seed=args.seed)
+        n_new = 0
         with open(ckpt, "a") as f:
             for i, spec in enumerate(specs):
                 if sum("linear" in r for r in rows) >= n:
+                    break
+                if args.max_new is not None and n_new >= args.max_new:
                     break
                 if i in done:
                     continue
@@ -648,11 +712,19 @@ def main(argv=None) -> int:
                     r = run_trial(i, spec, args.seed, use_mcmc, mcmc_options)
                     r["library"] = lib
                 except Exception as e:  # a crash is a finding, not a reason to stop
-                    r = {"index": i, "seed": args.seed, "status": "crash", "message": repr(e), "seconds": 0.0, "true_sag_m": None}
+                    r = {
+                        "index": i,
+                        "seed": args.seed,
+                        "status": "crash",
+                        "message": repr(e),
+                        "seconds": 0.0,
+                        "true_sag_m": None,
+                    }
                 rows.append(r)
                 f.write(json.dumps(r, default=_json_default) + "\n")
                 f.flush()
                 n_iv = sum("linear" in x for x in rows)
+                n_new += "linear" in r
                 print(
                     f"[{time.strftime('%H:%M:%S')}] scene {i}: {r['status']} "
                     f"({r['seconds']:.1f} s) -> {n_iv}/{n} intervals",
@@ -665,7 +737,7 @@ def main(argv=None) -> int:
 
 
 def _write(rows, meta, tag):
-    data, md = summarise([r for r in rows if r["status"] != "crash"] , meta)
+    data, md = summarise([r for r in rows if r["status"] != "crash"], meta)
     data["crashes"] = [r for r in rows if r["status"] == "crash"]
     name = "coverage" if tag == "seed0" else f"coverage_{tag}"
     write_results(name, data, md)

@@ -112,8 +112,16 @@ def spec_at(distance_m: float) -> synth.SceneSpec:
     )
 
 
+_measured: dict[tuple[float, int], tuple] = {}
+
+
 def measure_at(distance_m: float, seed: int):
-    """Render, perturb the record by the stated errors, measure with the linear budget."""
+    """Render, perturb the record by the stated errors, measure with the linear budget.
+
+    Memoised: the linear budget is compiled anew for every new number of wire
+    points, so a scene is measured once and reused."""
+    if (distance_m, seed) in _measured:
+        return _measured[(distance_m, seed)]
     scene = synth.render(spec_at(distance_m), seed=seed)
     rng = np.random.default_rng(seed)
     rec = dict(scene.record, image="photo.jpg", **STATED)
@@ -122,6 +130,7 @@ def measure_at(distance_m: float, seed: int):
     rec["ranges_m"] = (np.asarray(rec["ranges_m"]) * scale + rng.normal(0, 0.05, 2)).tolist()
     gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE)
     m = sagjax.measure(rec, image=gray.astype(np.float32), uncertainty="linear")
+    _measured[(distance_m, seed)] = scene, m
     return scene, m
 
 
@@ -131,7 +140,7 @@ def measure_at(distance_m: float, seed: int):
 # From 36 m (as close as this phone gets with the whole span in the frame):
 
 # %%
-scene, m = measure_at(36.0, seed=11)
+scene, m = measure_at(36.0, seed=20)
 truth = scene.truth["sag_m"]
 print(
     f"status {m.status}; sag {m.sag_m:.4f} m (true {truth:.4f}), u(sag) {1000 * m.sag_std_m:.1f} mm"
@@ -180,10 +189,10 @@ def grouped(budget) -> dict[str, float]:
     return {g: math.sqrt(v) for g, v in out.items()}
 
 
-DISTANCES_M = (36.0, 45.0, 60.0, 80.0, 110.0)
+DISTANCES_M = (36.0, 55.0, 80.0, 110.0)
 rows = []
 for i, dist in enumerate(DISTANCES_M):
-    scene, mi = measure_at(dist, seed=20 + i)
+    scene, mi = measure_at(dist, seed=20 + i)  # the 36 m scene is the one above
     t = scene.truth
     row = {"distance_m": dist, "status": mi.status, "true_sag_m": t["sag_m"]}
     row["wire_px"] = t["wire_width_px"][0]

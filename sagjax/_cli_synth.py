@@ -24,6 +24,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
             "--kind field/lab picks one of the paper's Table 3 / Table 1-2 geometries "
             "(chosen by --seed); --kind random draws from the broad synthetic set."
         ),
+        epilog=(
+            "examples:\n"
+            "  sagjax synth scenes --kind field --seed 1\n"
+            "  sagjax synth scenes --kind lab --seed 12 --name lab12\n"
+            "  sagjax synth scenes --kind random --seed 7 --scale 0.5\n"
+            "  sagjax measure scenes/field_1.json   # then measure what it wrote\n"
+            "(small --scale values make faint, often sub-pixel wires that sagjax may\n"
+            "rightly refuse to measure)"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
         "out_folder", metavar="OUT_FOLDER", help="folder to write into (created if missing)"

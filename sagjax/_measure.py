@@ -271,10 +271,13 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
             ),
         )
     elif np.isfinite(st.residual_rms_px) and st.residual_rms_px > MAX_WIRE_SCATTER_PX:
-        status, msg = R.AMBIGUOUS, (
-            f"the wire points scatter by {st.residual_rms_px:.2f} px about the fitted curve "
-            f"(> {MAX_WIRE_SCATTER_PX} px): a conductor running close beside this one, or a wire "
-            "too faint to locate. Check the overlay picture; a closer or more frontal photo helps."
+        status, msg = (
+            R.AMBIGUOUS,
+            (
+                f"the wire points scatter by {st.residual_rms_px:.2f} px about the fitted curve "
+                f"(> {MAX_WIRE_SCATTER_PX} px): a conductor running close beside this one, or a wire "
+                "too faint to locate. Check the overlay picture; a closer or more frontal photo helps."
+            ),
         )
     elif fit.rival_share >= RIVAL_MAX:
         status, msg = (

@@ -38,6 +38,7 @@ import optimistix as optx
 from . import _result as R
 from ._camera import PARAM_NAMES, Camera
 from ._geometry import image_curve_px, span_summary
+from ._refine import wire_points
 
 # Layout of the full parameter vector.
 NAMES = (
@@ -77,6 +78,7 @@ class Problem(eqx.Module):
     t_wire: jax.Array  # (m,) curve parameter of each wire point
     wire_px: jax.Array  # (m, 2)
     normals: jax.Array  # (m, 2)
+    weights: jax.Array  # (m,) 1 for a wire point, 0 for padding (fixed shapes: no retrace)
     wire_sigma_px: jax.Array  # scalar
 
 
@@ -95,7 +97,8 @@ def _unpack(problem: Problem, theta):
 def wire_residuals(problem: Problem, theta):
     k, ends, ranges, cam, roll, pitch = _unpack(problem, theta)
     p = image_curve_px(problem.model, cam, ends, ranges, k, problem.t_wire, roll, pitch)
-    return jnp.sum((problem.wire_px - p) * problem.normals, axis=1) / problem.wire_sigma_px
+    d = jnp.sum((problem.wire_px - p) * problem.normals, axis=1)
+    return problem.weights * d / problem.wire_sigma_px
 
 
 def prior_residuals(problem: Problem, theta):
@@ -140,10 +143,7 @@ def _autocorr_inflation(res: np.ndarray, max_lag: int = 10) -> float:
 
 
 def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
-    st = fit.stations
-    ok = st.supported & np.isfinite(st.offsets_px)
-    wire = st.points_px[ok] + st.offsets_px[ok, None] * st.normals[ok]
-    t = st.t_curve[ok]
+    t, wire, normals, weights = wire_points(fit.stations)
     mean = np.zeros(N_THETA)
     std = np.zeros(N_THETA)
     mean[_K], std[_K] = fit.k, np.inf
@@ -161,7 +161,8 @@ def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
         prior_std=jnp.asarray(std),
         t_wire=jnp.asarray(t),
         wire_px=jnp.asarray(wire),
-        normals=jnp.asarray(st.normals[ok]),
+        normals=jnp.asarray(normals),
+        weights=jnp.asarray(weights),
         wire_sigma_px=jnp.asarray(1.0),
     )
     theta0 = mean.copy()
@@ -223,11 +224,13 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
     std = np.asarray(problem.prior_std)
     free_idx = np.flatnonzero(std > 0)
     fi = jnp.asarray(free_idx)
-    m = int(problem.wire_px.shape[0])
+    m_pad = int(problem.wire_px.shape[0])
+    real = np.asarray(problem.weights) > 0
+    m = int(real.sum())
     # 1. optimum with a unit wire scale, 2. wire scale from its residuals
     # (dof-corrected, autocorrelation-inflated), 3. optimum again.
     theta, _ = _solve(problem, jnp.asarray(theta0), fi, len(free_idx))
-    r_w = np.asarray(wire_residuals(problem, theta))
+    r_w = np.asarray(wire_residuals(problem, theta))[real]
     n_eff_params = 5  # k and the 4 end coordinates are what the wire points pin down
     s2 = float(np.sum(r_w**2) / max(m - n_eff_params, 1))
     inflation = _autocorr_inflation(r_w)
@@ -243,8 +246,8 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
     sag = float(sag)
     names = [NAMES[i] for i in free_idx]
     rows = []
-    wire_c = float(np.sqrt(np.sum(contrib[:m] ** 2)))
-    prior_rows = contrib[m:]
+    wire_c = float(np.sqrt(np.sum(contrib[:m_pad] ** 2)))
+    prior_rows = contrib[m_pad:]
     for i in free_idx:
         if i == _K or not np.isfinite(std[i]):
             continue
@@ -330,11 +333,17 @@ def run_mcmc(lin: Linear, *, n_walkers=None, n_steps=2000, burn=400, seed=0, pro
 
     rng = np.random.default_rng(seed)
     L = np.linalg.cholesky(lin.cov + 1e-18 * np.eye(ndim))
-    z0 = lin.theta[free_idx] + 0.3 * rng.standard_normal((n_walkers, ndim)) @ L.T
+    # Walkers start spread like the Laplace posterior itself: an ensemble started
+    # too tight needs many autocorrelation times to inflate (measured: marginal
+    # stds ~5 % low after 400 burn-in steps from 0.3 sigma).
+    z0 = lin.theta[free_idx] + rng.standard_normal((n_walkers, ndim)) @ L.T
+    z0[:, 0] = np.abs(z0[:, 0])  # k >= 0 (the curve parameter leads the free list)
     # Differential-evolution moves mix several times faster than the default
     # stretch move on these near-Gaussian, correlated posteriors (measured:
-    # autocorrelation ~4x shorter at 13 dimensions).
-    moves = [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+    # autocorrelation ~4x shorter at 13 dimensions). No DESnookerMove: in
+    # emcee 3.1.6 it does not leave the target invariant (marginal stds come
+    # out 5-7 % low; see tests/test_uncertainty.py).
+    moves = [(emcee.moves.DEMove(), 1.0)]
     sampler = emcee.EnsembleSampler(n_walkers, ndim, lp, vectorize=True, moves=moves)
     # emcee draws its moves from its own RandomState; seeding it (not NumPy's
     # global state) makes the run reproducible.
@@ -425,6 +434,8 @@ def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None
                 f"{mc['diagnostics']['chain_over_tau']:.0f} autocorrelation times, acceptance "
                 f"{mc['diagnostics']['acceptance_fraction']:.2f}); rerun with more steps"
             )
+    if status == R.OK:
+        message = f"sag {sag:.4g} m, 95 % interval {interval[0]:.4g}-{interval[1]:.4g} m ({res.model}, {kind})"
     return replace(
         res,
         status=status,

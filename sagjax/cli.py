@@ -69,11 +69,15 @@ def _summary_line(d: dict) -> str:
     return s + "]"
 
 
-def _plot_path(base: str, record_name: str, n: int) -> Path:
+def _plot_path(base: str, record_path: str, n: int) -> Path:
+    """FILE.png for one record; FILE-<folder>-<stem>.png for several (records
+    are often all called record.json, one per folder)."""
     p = Path(base)
     if n == 1:
         return p
-    return p.with_name(f"{p.stem}-{record_name}{p.suffix or '.png'}")
+    r = Path(record_path)
+    tag = f"{r.parent.name}-{r.stem}" if r.parent.name else r.stem
+    return p.with_name(f"{p.stem}-{tag}{p.suffix or '.png'}")
 
 
 def _cmd_measure(args) -> int:
@@ -101,7 +105,7 @@ def _cmd_measure(args) -> int:
 
                 rec = load_record(path)
                 inputs.add(rec.image_path.resolve())
-                out = _plot_path(args.plot, Path(path).stem, len(args.records))
+                out = _plot_path(args.plot, str(path), len(args.records))
                 if out.resolve() in inputs:
                     raise MeasureError(
                         f"--plot {out} would overwrite an input file; choose another name."
@@ -154,7 +158,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="sagjax",
         description="Sag of an overhead power-line conductor from one photo and two laser ranges.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="run 'sagjax COMMAND --help' for a command's options and examples",
+        epilog="examples:\n  sagjax demo --plot demo.png\n  sagjax measure span12.json --json\n\n"
+        "run 'sagjax COMMAND --help' for a command's options and examples",
     )
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
@@ -196,7 +201,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     m.set_defaults(func=_cmd_measure)
 
-    d = sub.add_parser("demo", help="measure the bundled sample (the README's first command)")
+    d = sub.add_parser(
+        "demo",
+        help="measure the bundled sample (the README's first command)",
+        epilog="examples:\n  sagjax demo\n  sagjax demo --plot demo.png\n  sagjax demo --json --uncertainty mcmc",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     d.add_argument("--json", action="store_true")
     d.add_argument("--plot", metavar="FILE.png", default=None)
     d.add_argument("--uncertainty", choices=("none", "linear", "mcmc"), default="linear")

@@ -16,9 +16,8 @@ import numpy as np
 
 
 def _mpl():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
+    # No matplotlib.use(): a notebook keeps its inline backend; a headless
+    # process falls back to Agg by itself.
     import matplotlib.pyplot as plt
 
     return plt

@@ -43,10 +43,14 @@ def test_catenary_beats_parabola_at_large_sag():
     scene, img, rec = paper_view(12)
     cat = sagjax.measure(rec, image=img, model="catenary")
     par = sagjax.measure(rec, image=img, model="parabola")
+    assert cat.status == "ok"
+    # The parabola may be refused for its misfit (its wire points scatter more);
+    # its candidate sag is what shows the bias.
     e_cat = abs(cat.sag_m / scene.truth["sag_m"] - 1)
-    e_par = abs(par.sag_m / scene.truth["sag_m"] - 1)
+    e_par = abs(par.diagnostics["candidate_sag_m"] / scene.truth["sag_m"] - 1)
     assert e_cat < e_par
     assert e_par > 2e-3
+    assert par.diagnostics["wire_residual_rms_px"] > cat.diagnostics["wire_residual_rms_px"]
 
 
 def test_refinement_never_lowers_seed_fitness_and_reports_solver():

@@ -30,7 +30,7 @@ SPEC = synth.with_image_scale(
     ),
     0.35,
 )
-MCMC = {"n_steps": 600, "burn": 150, "seed": 3}
+MCMC = {"n_steps": 1500, "burn": 200, "seed": 3}
 
 
 def _x64() -> bool:
@@ -55,7 +55,7 @@ def case():
     x64_before = _x64()
     m = measure(record, image=gray, uncertainty="mcmc", mcmc_options=MCMC)
     x64_after = _x64()
-    # A 600-step chain may fail the sampler's own 50-tau length check; that
+    # A 1500-step chain may fail the sampler's own 50-tau length check; that
     # flag is not what these tests are about.
     assert m.status in ("ok", "uncertainty_unreliable"), m.message
     assert m.uncertainty is not None and "mcmc" in m.uncertainty
@@ -125,8 +125,16 @@ def _budget_row(lin, name):
 FD_CASES = [
     ("range 1 (m)", lambda r, h: r.with_(ranges_m=r.ranges_m + np.array([h, 0.0])), 0.01),
     ("range 2 (m)", lambda r, h: r.with_(ranges_m=r.ranges_m + np.array([0.0, h])), 0.01),
-    ("end 1 x (px)", lambda r, h: r.with_(ends_px=r.ends_px + np.array([[h, 0.0], [0.0, 0.0]])), 0.5),
-    ("end 2 y (px)", lambda r, h: r.with_(ends_px=r.ends_px + np.array([[0.0, 0.0], [0.0, h]])), 0.5),
+    (
+        "end 1 x (px)",
+        lambda r, h: r.with_(ends_px=r.ends_px + np.array([[h, 0.0], [0.0, 0.0]])),
+        0.5,
+    ),
+    (
+        "end 2 y (px)",
+        lambda r, h: r.with_(ends_px=r.ends_px + np.array([[0.0, 0.0], [0.0, h]])),
+        0.5,
+    ),
     ("pitch (deg)", lambda r, h: r.with_(pitch_deg=r.pitch_deg + h), 0.05),
     ("roll (deg)", lambda r, h: r.with_(roll_deg=r.roll_deg + h), 0.05),
     ("camera fx", lambda r, h: r.with_(camera=dict(r.camera, fx=r.camera["fx"] + h)), 0.5),
@@ -186,11 +194,11 @@ def test_budget_adds_up_to_the_linear_std(case):
 
 
 def test_mcmc_agrees_with_linear_on_a_well_posed_scene(case):
-    """Bounds: with ~600 x 32 draws and tau ~30 the effective sample count is
-    ~600, so the Monte Carlo error of the median is ~0.05 u and of the std
-    ~3 %; the scene is nearly linear (linearity deviation < 0.1 u), so the
+    """Bounds: with 1500 x 32 draws and tau ~45 the effective sample count is
+    ~1000, so the Monte Carlo error of the median is ~0.04 u and of the std
+    ~2 %; the scene is nearly linear (linearity deviation < 0.1 u), so the
     posterior median must lie within 0.25 u of the linear sag and its std
-    within 15 % of u."""
+    within 10 % of u."""
     m, lin = case["m"], case["lin"]
     mc = m.uncertainty["mcmc"]
     acc = mc["diagnostics"]["acceptance_fraction"]
@@ -198,12 +206,32 @@ def test_mcmc_agrees_with_linear_on_a_well_posed_scene(case):
     assert lin.valid
     u = lin.std_m
     assert abs(mc["sag_median_m"] - lin.sag_m) <= 0.25 * u
-    assert mc["sag_std_m"] == pytest.approx(u, rel=0.15)
+    assert mc["sag_std_m"] == pytest.approx(u, rel=0.10)
     lo, hi = mc["interval_95_m"]
     assert lo < lin.sag_m < hi
     # The measurement carries the MCMC numbers and the same linear budget.
     assert m.sag_std_m == mc["sag_std_m"]
     assert m.uncertainty["linear"]["std_m"] == pytest.approx(u, rel=1e-9)
+
+
+def test_mcmc_marginals_match_the_gaussian_posterior(case):
+    """On this scene the log-posterior is quadratic to 0.1 % within 3 sigma
+    along every axis (checked by evaluation), so every parameter's posterior
+    std must equal sqrt(diag C) of the Gauss-Newton covariance. The mean of
+    the 14 ratios has a Monte Carlo error of ~0.8 % at 1500 steps, so a
+    correct sampler lands in [0.97, 1.03].
+
+    Measured: DE moves alone give 0.98-1.01 (4 seeds, 600-2000 steps);
+    emcee 3.1.6's DESnookerMove (mixed in at 20 %) gives 0.93-0.95: its
+    proposal uses delta / sqrt(|delta|) instead of a unit vector and half the
+    Jacobian term, so it does not leave the target invariant (fixed upstream
+    in dfm/emcee PR #531, not in a release as of 3.1.6). Snooker moves alone
+    give ~0.77 on this covariance.
+    """
+    m, lin = case["m"], case["lin"]
+    samples = np.asarray(m.uncertainty["_samples"])
+    ratio = samples.std(axis=0, ddof=1) / np.sqrt(np.diag(lin.cov))
+    assert 0.97 <= float(np.mean(ratio)) <= 1.03, np.round(ratio, 3)
 
 
 def test_truth_inside_the_interval(case):
