@@ -3,22 +3,26 @@ continuously with optimistix (METHOD.md section 5).
 
 Data flow (coarse to fine):
 
-1. A reduced copy of the photo (about 1000 px across) and its ridge map.
+1. A reduced copy of the photo (about 2000 px across) and its ridge map.
 2. A grid over the sag/span ratio with the clicked ends fixed: the best
-   candidate, and any rival local maximum that fits nearly as well.
+   candidate, and any rival local maximum that fits nearly as well (a rival
+   is refined too and kept only if it converges to a different curve).
 3. BFGS on the reduced map over the curve parameter k and small offsets of
    both ends (bounded by +-3 click sigmas through a tanh, and penalised by the
    click prior, so an end can slide onto the wire but not jump to another).
-4. The ridge map at full resolution, only on the tiles of a narrow band around
-   that curve, at two scales (2 px, then 1.2 px): BFGS again at each.
-5. Stations along the final curve: the sub-pixel ridge peak across the wire,
-   which gives the support fraction (how much of the curve the evidence
-   covers) and the wire-localisation residuals used for the uncertainty.
+4. The ridge map at full resolution (2 px), only on the tiles of a narrow
+   band around that curve: BFGS again.
+5. Stations along the curve on a 1.2 px ridge map: the sub-pixel ridge peak
+   across the wire. A Levenberg-Marquardt polish fits the curve to these wire
+   points (with the click prior); the stations then give the support (how
+   much of the curve the evidence covers) and the wire-localisation residuals
+   used by the uncertainty code.
 
 The fitness is the arc-length-weighted mean of the bilinearly sampled ridge
 response along the projected curve, so curves of different image lengths
-compare fairly. It is written once (`curve_fitness`) and used by the grid,
-the refinement and the uncertainty code.
+compare fairly; responses are capped smoothly (`Maps.sat`) so consistent
+evidence along the whole curve beats a short strong feature. It is written
+once (`curve_fitness`) and used by the grid and both BFGS stages.
 """
 
 from __future__ import annotations
