@@ -332,6 +332,14 @@ def _wire_std(r) -> float:
     return next(b["contribution_m"] for b in r["budget"] if b["input"] == "wire localisation")
 
 
+MAX_WIRE_SCATTER_PX = 0.5  # sagjax._measure's refusal threshold since e30ef51
+
+
+def _scatter_ok(r) -> bool:
+    s = r.get("wire_residual_rms_px")
+    return s is None or not math.isfinite(s) or s <= MAX_WIRE_SCATTER_PX
+
+
 def _range_class(r) -> str:
     s = r["stated"]["range_sigma_m"]
     if r["scene"]["lab"]:
@@ -361,6 +369,10 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
         "linear_all": _cov(with_iv, _lin_iv),
         "linear_on_mcmc_trials": _cov(mc, _lin_iv),
         "mcmc_chain_valid": _cov([r for r in mc if r["mcmc"]["valid"]], _mc_iv),
+        # sagjax >= e30ef51 refuses fits whose wire points scatter > 0.5 px; this
+        # emulates that rule on trials run before it (same number, same test).
+        "linear_scatter_le_0.5px": _cov([r for r in with_iv if _scatter_ok(r)], _lin_iv),
+        "mcmc_scatter_le_0.5px": _cov([r for r in mc if _scatter_ok(r)], _mc_iv),
     }
     width = {
         "linear_mean_rel": float(
@@ -379,6 +391,8 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
     }
     z_lin = _z(with_iv, lambda r: r["linear"]["sag_m"], lambda r: r["linear"]["std_m"])
     z_mc = _z(mc, lambda r: r["mcmc"]["sag_median_m"], lambda r: r["mcmc"]["sag_std_m"])
+    kept = [r for r in with_iv if _scatter_ok(r)]
+    z_lin_kept = _z(kept, lambda r: r["linear"]["sag_m"], lambda r: r["linear"]["std_m"])
     # Error split: what the input errors explain vs the rest (image side).
     sign, slope = _sensitivity_sign(with_iv) if with_iv else (1.0, float("nan"))
     pred = np.array([_predicted_input_error(r, sign)[0] for r in with_iv])
@@ -461,6 +475,16 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
             with_iv,
             _lin_iv,
         ),
+        "by_wire_scatter_linear": by(
+            lambda r: "scatter <= 0.5 px" if _scatter_ok(r) else "scatter > 0.5 px",
+            with_iv,
+            _lin_iv,
+        ),
+        "by_sag_ratio_linear": by(
+            lambda r: "sag/span < 5 %" if r["scene"]["sag_ratio"] < 0.05 else "sag/span >= 5 %",
+            with_iv,
+            _lin_iv,
+        ),
         "by_linear_valid_flag": by(
             lambda r: "valid" if r["linear"]["valid"] else "flagged invalid", with_iv, _lin_iv
         ),
@@ -504,6 +528,7 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
         "interval_width": width,
         "z_linear": _zstats(z_lin),
         "z_mcmc": _zstats(z_mc),
+        "z_linear_scatter_le_0.5px": _zstats(z_lin_kept),
         "error_split": split,
         "per_input_error_over_stated_std": per_input_z,
         "per_input_part_over_u": per_input_part,
@@ -534,6 +559,10 @@ def _markdown(d: dict) -> str:
     L.append(f"| linear, not flagged invalid | {_fmt_cov(c['linear_valid'])} |")
     L.append(f"| linear, all | {_fmt_cov(c['linear_all'])} |")
     L.append(f"| linear, on the MCMC trials | {_fmt_cov(c['linear_on_mcmc_trials'])} |")
+    L.append(
+        f"| linear, wire scatter <= 0.5 px (the refusal rule of sagjax >= e30ef51, applied after the fact) | {_fmt_cov(c['linear_scatter_le_0.5px'])} |"
+    )
+    L.append(f"| MCMC, wire scatter <= 0.5 px | {_fmt_cov(c['mcmc_scatter_le_0.5px'])} |")
     w = d["interval_width"]
     L.append(
         f"\nMean 95 % interval width / true sag: linear {_pct(w['linear_mean_rel'])} "
@@ -550,7 +579,11 @@ def _markdown(d: dict) -> str:
     L.append(
         "| | n | mean | std | robust std (MAD) | share abs(z) > 2 | share abs(z) > 3 |\n|---|---|---|---|---|---|---|"
     )
-    for name, z in (("linear", d["z_linear"]), ("MCMC", d["z_mcmc"])):
+    for name, z in (
+        ("linear", d["z_linear"]),
+        ("MCMC", d["z_mcmc"]),
+        ("linear, scatter <= 0.5 px", d["z_linear_scatter_le_0.5px"]),
+    ):
         if z["n"]:
             L.append(
                 f"| {name} | {z['n']} | {z['mean']:.2f} | {z['std']:.2f} | {z['robust_std_mad']:.2f} | "
