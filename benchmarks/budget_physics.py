@@ -128,7 +128,7 @@ GROUPS = (
     ("clicks", lambda n: n.startswith("end ")),
     ("camera", lambda n: n.startswith("camera")),
     ("levelling", lambda n: n in ("roll (deg)", "pitch (deg)")),
-    ("wire", lambda n: n == "wire localisation"),
+    ("wire", lambda n: n.startswith("wire localisation")),
 )
 
 

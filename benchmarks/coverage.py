@@ -151,6 +151,22 @@ def perturbed_record(scene, unc: dict, rng: np.random.Generator) -> tuple[dict, 
 # One trial.
 
 
+def nearest_conductor_px(truth: dict) -> float:
+    """Median distance (px) from the measured wire's centreline to the nearest
+    other conductor in the image (inf if none): below ~3 px their ridges blend."""
+    from scipy.spatial import cKDTree
+
+    main = np.asarray(truth["centreline_px"], float)[::4]
+    best = float("inf")
+    for c in truth["clutter_conductors"]:
+        pts = np.asarray(c["centreline_px"], float)
+        if len(pts) == 0 or len(main) == 0:
+            continue
+        d, _ = cKDTree(pts).query(main)
+        best = min(best, float(np.median(d)))
+    return best
+
+
 def scene_summary(spec, scene) -> dict:
     """Geometry and appearance numbers used to split the results."""
     tr = scene.truth
@@ -176,6 +192,7 @@ def scene_summary(spec, scene) -> dict:
         "wire_contrast": spec.wire_contrast,
         "occluded_fraction": tr["occluded_fraction"],
         "n_clutter_conductors": len(tr["clutter_conductors"]),
+        "nearest_conductor_px": nearest_conductor_px(tr),
         "image_size_px": [spec.camera["width"], spec.camera["height"]],
     }
 
@@ -329,7 +346,11 @@ def _sensitivity_sign(rows) -> tuple[float, float]:
 
 
 def _wire_std(r) -> float:
-    return next(b["contribution_m"] for b in r["budget"] if b["input"] == "wire localisation")
+    """Combined budget std of the image rows: the random wire localisation
+    and (sagjax >= the wire-bias change) its smooth systematic part."""
+    return math.sqrt(
+        sum(b["contribution_m"] ** 2 for b in r["budget"] if b["input"].startswith("wire localisation"))
+    )
 
 
 MAX_WIRE_SCATTER_PX = 0.5  # sagjax._measure's refusal threshold since e30ef51
@@ -406,6 +427,24 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
         "z_inputs_part (pred / u_inputs)": _zstats(pred / np.maximum(u_in, 1e-300)),
         "z_image_part (rest / u_wire)": _zstats(rest / np.maximum(u_wire, 1e-300)),
         "z_total_linear": _zstats(z_lin),
+        "z_image_part, another conductor < 3 px": _zstats(
+            np.array(
+                [
+                    x
+                    for x, r in zip(rest / np.maximum(u_wire, 1e-300), with_iv, strict=True)
+                    if _near_class(r).startswith("another")
+                ]
+            )
+        ),
+        "z_image_part, nearest other conductor >= 3 px": _zstats(
+            np.array(
+                [
+                    x
+                    for x, r in zip(rest / np.maximum(u_wire, 1e-300), with_iv, strict=True)
+                    if _near_class(r).startswith("nearest")
+                ]
+            )
+        ),
         "median_share_of_variance_from_wire": float(
             np.median(u_wire**2 / np.maximum(u_wire**2 + u_in**2, 1e-300))
         )
@@ -480,6 +519,8 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
             with_iv,
             _lin_iv,
         ),
+        "by_nearest_conductor_linear": by(_near_class, with_iv, _lin_iv),
+        "by_nearest_conductor_mcmc": by(_near_class, mc, _mc_iv),
         "by_sag_ratio_linear": by(
             lambda r: "sag/span < 5 %" if r["scene"]["sag_ratio"] < 0.05 else "sag/span >= 5 %",
             with_iv,
@@ -703,6 +744,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-mcmc", action="store_true", help="linear budget only")
     ap.add_argument("--report", action="store_true", help="only summarise the checkpoint")
     ap.add_argument("--checkpoint", type=Path, default=None)
+    ap.add_argument("--name", default=None, help="result file name (default: coverage)")
     args = ap.parse_args(argv)
     n = args.n or (20 if args.quick else 400)
     mcmc_options = dict(QUICK_MCMC) if args.quick else None
@@ -726,6 +768,8 @@ def main(argv=None) -> int:
         + (" --no-mcmc" if args.no_mcmc else ""),
     }
     rows = load_trials(ckpt)
+    if args.report:
+        _backfill_nearest(rows, args.seed)
     lib = library_fingerprint()
     meta["library_at_start"] = lib
     if not args.report:
@@ -764,15 +808,39 @@ def main(argv=None) -> int:
                     flush=True,
                 )
                 if n_iv and n_iv % 10 == 0 and "linear" in r:
-                    _write(rows, meta, tag)
-    _write(rows, meta, tag)
+                    _write(rows, meta, tag, args.name)
+    _write(rows, meta, tag, args.name)
     return 0
 
 
-def _write(rows, meta, tag):
+def _backfill_nearest(rows: list[dict], seed: int) -> None:
+    """Add scene["nearest_conductor_px"] to trials recorded before it existed
+    (re-renders those scenes: deterministic in (spec, index); no measuring)."""
+    todo = [r for r in rows if "scene" in r and "nearest_conductor_px" not in r["scene"]]
+    if not todo:
+        return
+    specs = synth.broad_set(max(r["index"] for r in todo) + 1, seed=seed)
+    for r in todo:
+        spec = specs[r["index"]]
+        spec = synth.with_image_scale(
+            spec, TARGET_PX / max(spec.camera["width"], spec.camera["height"])
+        )
+        r["scene"]["nearest_conductor_px"] = nearest_conductor_px(
+            synth.render(spec, seed=r["index"]).truth
+        )
+
+
+def _near_class(r) -> str:
+    d = r["scene"].get("nearest_conductor_px")
+    if d is None:
+        return "unknown (run --report to fill in)"
+    return "another conductor < 3 px away" if d < 3 else "nearest other conductor >= 3 px"
+
+
+def _write(rows, meta, tag, name=None):
     data, md = summarise([r for r in rows if r["status"] != "crash"], meta)
     data["crashes"] = [r for r in rows if r["status"] == "crash"]
-    name = "coverage" if tag == "seed0" else f"coverage_{tag}"
+    name = name or ("coverage" if tag == "seed0" else f"coverage_{tag}")
     write_results(name, data, md)
 
 

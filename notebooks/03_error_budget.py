@@ -161,7 +161,10 @@ show(sagjax.plot.budget_bars(m), "03_budget.png")
 # metre of range, per degree). The clicks matter because the curve is pinned
 # at the ends; the fit may slide each end along the wire (within 3 click
 # sigmas) and the wire points in between then carry the information, which is
-# why "wire localisation" appears as an input of its own.
+# why "wire localisation" appears as an input of its own, twice: its random
+# scatter (estimated from the residuals, it averages down over the stations)
+# and a smooth systematic bias of the located centreline (`wire_bias_px`, a
+# stated Type B input, which does not average down).
 
 # %% [markdown]
 # ## Moving back
@@ -175,7 +178,7 @@ GROUPS = {
     "ranges": lambda name: name.startswith("range"),
     "levelling": lambda name: name.startswith(("roll", "pitch")),
     "calibration": lambda name: name.startswith("camera"),
-    "wire": lambda name: name == "wire localisation",
+    "wire": lambda name: name.startswith("wire localisation"),
 }
 
 

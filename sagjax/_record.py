@@ -36,6 +36,13 @@ DEFAULTS = {
     "range_scale_sigma": 0.0,
     # A phone levelled with its accelerometer: a few tenths of a degree.
     "level_sigma_deg": [0.2, 0.2],
+    # Systematic wire-localisation error: RMS (px) of a smooth bias of the
+    # located wire centreline along the span (blur and JPEG asymmetry, a line
+    # or an edge running close beside the wire), a Type B input. 0.3 px is
+    # what 264 synthetic coverage trials (benchmarks/coverage.py, seed 0, sub-
+    # pixel wires, clutter, JPEG) needed for 95 % intervals to cover ~95 %;
+    # benchmarks/results/coverage.md checks it on a fresh seed.
+    "wire_bias_px": 0.3,
 }
 
 
@@ -56,6 +63,7 @@ class Record:
         default_factory=lambda: np.asarray(DEFAULTS["level_sigma_deg"], float)
     )
     camera_std: np.ndarray | None = None  # (9,) in Camera.params() order, or None
+    wire_bias_px: float = DEFAULTS["wire_bias_px"]
     pixel_grid: str = "displayed"
     name: str = ""
     source: Path | None = None
@@ -169,6 +177,8 @@ def record_from_dict(d: dict[str, Any], base_dir: str | os.PathLike = ".", sourc
         kw["range_scale_sigma"] = _num(
             d["range_scale_sigma"], "range_scale_sigma", src, nonneg=True
         )
+    if "wire_bias_px" in d:
+        kw["wire_bias_px"] = _num(d["wire_bias_px"], "wire_bias_px", src, nonneg=True)
     for key in ("roll_deg", "pitch_deg"):
         if key in d:
             kw[key] = _num(d[key], key, src)

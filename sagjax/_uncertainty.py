@@ -19,7 +19,9 @@ number of independent ones they are worth.
   that moves it most: if the two sides differ from the linear prediction by
   more than 10 % of u, the interval is flagged.
 - mcmc: log p = -0.5 * |residuals|^2, jitted and vectorised over walkers for
-  emcee (`vectorize=True`), walkers started around the optimum. Reports the
+  emcee (`vectorize=True`), walkers started around the optimum, moved by an
+  independence Metropolis-Hastings proposal (Student-t shaped by the Laplace
+  covariance) mixed with differential-evolution moves. Reports the
   acceptance fraction, the integrated autocorrelation time, the effective
   sample count, and flags chains shorter than 50 autocorrelation times.
 """
@@ -40,6 +42,15 @@ from ._camera import PARAM_NAMES, Camera
 from ._geometry import image_curve_px, span_summary
 from ._refine import wire_points
 
+# Systematic wire-localisation error: a smooth bias b(t) of the located wire
+# points along their normals, b(t) = sum_j beta_j P_j(2t - 1) with Legendre
+# polynomials P_0..P_{N_BIAS-1} normalised to unit RMS over the wire points
+# and beta_j ~ N(0, wire_bias_px^2 / N_BIAS), so the field's expected RMS is
+# the record's `wire_bias_px`. Random scatter averages down over hundreds of
+# stations; a bias that is smooth along the span does not, and the sag is
+# most sensitive to exactly that (a bent-up middle reads as less sag).
+N_BIAS = 4
+
 # Layout of the full parameter vector.
 NAMES = (
     "curve k",
@@ -53,9 +64,10 @@ NAMES = (
     *[f"camera {n}" for n in PARAM_NAMES],
     "roll (deg)",
     "pitch (deg)",
+    *[f"wire bias P{j} (px)" for j in range(N_BIAS)],
 )
 N_THETA = len(NAMES)
-_K, _ENDS, _RANGES, _SCALE, _CAM, _ROLL, _PITCH = (
+_K, _ENDS, _RANGES, _SCALE, _CAM, _ROLL, _PITCH, _BIAS = (
     0,
     slice(1, 5),
     slice(5, 7),
@@ -63,7 +75,10 @@ _K, _ENDS, _RANGES, _SCALE, _CAM, _ROLL, _PITCH = (
     slice(8, 17),
     17,
     18,
+    slice(19, 19 + N_BIAS),
 )
+WIRE_ROW = "wire localisation"
+WIRE_BIAS_ROW = "wire localisation, systematic"
 LINEARITY_TOL = 0.10  # share of u(sag) the 2u end-points may deviate from linear
 MIN_TAU_MULTIPLE = 50.0
 
@@ -79,6 +94,7 @@ class Problem(eqx.Module):
     wire_px: jax.Array  # (m, 2)
     normals: jax.Array  # (m, 2)
     weights: jax.Array  # (m,) 1 for a wire point, 0 for padding (fixed shapes: no retrace)
+    bias_basis: jax.Array  # (m, N_BIAS) Legendre terms of the bias field at each wire point
     wire_sigma_px: jax.Array  # scalar
 
 
@@ -97,7 +113,7 @@ def _unpack(problem: Problem, theta):
 def wire_residuals(problem: Problem, theta):
     k, ends, ranges, cam, roll, pitch = _unpack(problem, theta)
     p = image_curve_px(problem.model, cam, ends, ranges, k, problem.t_wire, roll, pitch)
-    d = jnp.sum((problem.wire_px - p) * problem.normals, axis=1)
+    d = jnp.sum((problem.wire_px - p) * problem.normals, axis=1) - problem.bias_basis @ theta[_BIAS]
     return problem.weights * d / problem.wire_sigma_px
 
 
@@ -142,6 +158,21 @@ def _autocorr_inflation(res: np.ndarray, max_lag: int = 10) -> float:
     return 1.0 + 2.0 * s
 
 
+def bias_basis(t: np.ndarray, weights: np.ndarray, n: int = N_BIAS) -> np.ndarray:
+    """(m, n) Legendre P_0..P_{n-1} of 2t - 1, each scaled to unit RMS over
+    the real (weight > 0) points; zero rows for padding."""
+    from numpy.polynomial import legendre
+
+    real = weights > 0
+    x = 2.0 * np.asarray(t, float) - 1.0
+    cols = []
+    for j in range(n):
+        phi = legendre.legval(x, np.eye(n)[j])
+        rms = np.sqrt(np.mean(phi[real] ** 2)) if real.any() else 1.0
+        cols.append(np.where(real, phi / max(rms, 1e-12), 0.0))
+    return np.stack(cols, axis=1)
+
+
 def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
     t, wire, normals, weights = wire_points(fit.stations)
     mean = np.zeros(N_THETA)
@@ -154,6 +185,7 @@ def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
     std[_CAM] = 0.0 if rec.camera_std is None else rec.camera_std
     mean[_ROLL], mean[_PITCH] = rec.roll_deg, rec.pitch_deg
     std[_ROLL], std[_PITCH] = rec.level_sigma_deg
+    std[_BIAS] = rec.wire_bias_px / np.sqrt(N_BIAS)
     problem = Problem(
         model=fit.model,
         camera=camera,
@@ -163,6 +195,7 @@ def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
         wire_px=jnp.asarray(wire),
         normals=jnp.asarray(normals),
         weights=jnp.asarray(weights),
+        bias_basis=jnp.asarray(bias_basis(t, weights)),
         wire_sigma_px=jnp.asarray(1.0),
     )
     theta0 = mean.copy()
@@ -248,8 +281,9 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
     rows = []
     wire_c = float(np.sqrt(np.sum(contrib[:m_pad] ** 2)))
     prior_rows = contrib[m_pad:]
+    bias_idx = set(range(N_THETA)[_BIAS])
     for i in free_idx:
-        if i == _K or not np.isfinite(std[i]):
+        if i == _K or not np.isfinite(std[i]) or i in bias_idx:
             continue
         c = float(prior_rows[i])
         rows.append(
@@ -265,13 +299,23 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
         )
     rows.append(
         {
-            "input": "wire localisation",
+            "input": WIRE_ROW,
             "estimate": m,
             "std": sigma_wire,
             "sensitivity": None,
             "contribution_m": wire_c,
         }
     )
+    if rec.wire_bias_px > 0:
+        rows.append(
+            {
+                "input": WIRE_BIAS_ROW,
+                "estimate": 0.0,
+                "std": float(rec.wire_bias_px),
+                "sensitivity": None,
+                "contribution_m": float(np.sqrt(np.sum(prior_rows[_BIAS] ** 2))),
+            }
+        )
     rows.sort(key=lambda r: -r["contribution_m"])
     # Linearity check along the direction that moves the sag most.
     theta_np = np.asarray(theta)
@@ -319,7 +363,38 @@ def _sag_free_batch(problem: Problem, theta_full, free_idx, z):
     return jax.vmap(lambda zz: sag_of(problem, theta_full.at[free_idx].set(zz)))(z)
 
 
-def run_mcmc(lin: Linear, *, n_walkers=None, n_steps=2000, burn=400, seed=0, progress=False):
+INDEPENDENCE_SHARE = 0.5
+PROPOSAL_DOF = 5.0  # Student-t degrees of freedom of the independence proposal
+PROPOSAL_SCALE = 1.2  # proposal spread / Laplace spread: a little wider than the guess
+
+
+def independence_move(mode, cov, dof: float = PROPOSAL_DOF, scale: float = PROPOSAL_SCALE):
+    """emcee move: independence Metropolis-Hastings with a multivariate
+    Student-t proposal q centred on `mode` with shape scale^2 * cov. The
+    move's log factor is ln q(x) - ln q(x') (emcee adds it to the log
+    posterior difference), which makes the kernel exact for any q that
+    covers the posterior."""
+    import emcee
+
+    mode = np.asarray(mode, float)
+    ndim = len(mode)
+    L = scale * np.linalg.cholesky(cov + 1e-18 * np.eye(ndim))
+
+    def log_q(x):  # up to a constant
+        y = np.linalg.solve(L, (x - mode).T)  # (ndim, K)
+        return -0.5 * (dof + ndim) * np.log1p(np.sum(y * y, axis=0) / dof)
+
+    def propose(coords, random):
+        K = coords.shape[0]
+        z = random.standard_normal((K, ndim))
+        w = np.sqrt(dof / random.chisquare(dof, K))
+        new = mode + (z * w[:, None]) @ L.T
+        return new, log_q(coords) - log_q(new)
+
+    return emcee.moves.MHMove(propose, ndim=ndim)
+
+
+def run_mcmc(lin: Linear, *, n_walkers=None, n_steps=1000, burn=200, seed=0, progress=False):
     import emcee
 
     problem, free_idx = lin.problem, lin.free_idx
@@ -338,12 +413,20 @@ def run_mcmc(lin: Linear, *, n_walkers=None, n_steps=2000, burn=400, seed=0, pro
     # stds ~5 % low after 400 burn-in steps from 0.3 sigma).
     z0 = lin.theta[free_idx] + rng.standard_normal((n_walkers, ndim)) @ L.T
     z0[:, 0] = np.abs(z0[:, 0])  # k >= 0 (the curve parameter leads the free list)
-    # Differential-evolution moves mix several times faster than the default
-    # stretch move on these near-Gaussian, correlated posteriors (measured:
-    # autocorrelation ~4x shorter at 13 dimensions). No DESnookerMove: in
-    # emcee 3.1.6 it does not leave the target invariant (marginal stds come
-    # out 5-7 % low; see tests/test_uncertainty.py).
-    moves = [(emcee.moves.DEMove(), 1.0)]
+    # Two Metropolis-Hastings kernels, each leaving the posterior invariant:
+    # - an independence proposal from a Student-t around the optimum, shaped
+    #   by the Laplace covariance: where the posterior is near-Gaussian (the
+    #   usual case) most proposals are accepted and the chain decorrelates in
+    #   a few steps; the t's heavy tails keep it valid where the posterior has
+    #   wider tails than the Laplace guess;
+    # - differential-evolution moves, which need no Gaussian guess and carry
+    #   the chain where the independence proposal is rejected.
+    # No DESnookerMove: in emcee 3.1.6 it does not leave the target invariant
+    # (marginal stds come out 5-7 % low; see tests/test_uncertainty.py).
+    moves = [
+        (independence_move(lin.theta[free_idx], lin.cov), INDEPENDENCE_SHARE),
+        (emcee.moves.DEMove(), 1.0 - INDEPENDENCE_SHARE),
+    ]
     sampler = emcee.EnsembleSampler(n_walkers, ndim, lp, vectorize=True, moves=moves)
     # emcee draws its moves from its own RandomState; seeding it (not NumPy's
     # global state) makes the run reproducible.

@@ -67,6 +67,7 @@ BAD = [
     (dict(GOOD, ends_px=[[40.0, -3.0], [600.0, 110.0]]), "outside"),
     (dict(GOOD, click_sigma_px=0), "click_sigma_px"),
     (dict(GOOD, click_sigma_px="2"), "finite number"),
+    (dict(GOOD, wire_bias_px=-0.1), "'wire_bias_px' must not be negative"),
     (dict(GOOD, camera={"fx": 1000.0}), "missing 'fy'"),
     (dict(GOOD, camera="nope.json"), "camera file not found"),
     (dict(GOOD, image=5), "'image' must be a file name"),

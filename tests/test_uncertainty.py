@@ -185,6 +185,31 @@ def test_range_sensitivities_obey_scale_homogeneity(case):
     _ = rec
 
 
+def test_wire_bias_is_a_stated_input_that_does_not_average_down(case):
+    """The systematic wire row carries the record's `wire_bias_px`; without
+    it the interval is narrower, with twice the bias wider. Per pixel it is
+    worth far more than the random wire row: a bias smooth along the span
+    moves every station the same way, while the scatter of m stations
+    averages down like 1/sqrt(m)."""
+    lin, rec = case["lin"], case["rec"]
+    row = _budget_row(lin, U.WIRE_BIAS_ROW)
+    assert row["std"] == rec.wire_bias_px
+    with jax.enable_x64(True):
+        none = U.linear_budget(case["m"].fit, rec.with_(wire_bias_px=0.0), case["camera"])
+        big = U.linear_budget(case["m"].fit, rec.with_(wire_bias_px=2 * rec.wire_bias_px), case["camera"])
+    assert all(r["input"] != U.WIRE_BIAS_ROW for r in none.budget)
+    assert none.std_m < lin.std_m < big.std_m
+    # The rows' quadrature sum without the bias row is the no-bias std.
+    others = [r for r in lin.budget if r["input"] != U.WIRE_BIAS_ROW]
+    assert np.sqrt(sum(r["contribution_m"] ** 2 for r in others)) < lin.std_m
+    wire = _budget_row(lin, U.WIRE_ROW)
+    per_px_bias = row["contribution_m"] / row["std"]
+    per_px_random = wire["contribution_m"] / wire["std"]
+    assert per_px_bias > 3.0 * per_px_random
+    # Same sag either way: the bias prior is centred on zero.
+    assert none.sag_m == pytest.approx(lin.sag_m, abs=0.2 * lin.std_m)
+
+
 def test_budget_adds_up_to_the_linear_std(case):
     lin = case["lin"]
     total = np.sqrt(sum(r["contribution_m"] ** 2 for r in lin.budget))
