@@ -57,7 +57,10 @@ class PaperFit:
 
 
 @jax.jit
+@jax.jit
 def _paper_span(camera, ends_px, ranges_m):
+    # Jitted: run eagerly, the undistortion's Newton loop (a fori_loop over a
+    # fresh closure) would compile again on every record.
     """(a per unit sag/span ratio, horizontal span S): sag = a dy^2/4 = ratio S."""
     _, y, _, _, _ = paper_plane_and_chord(camera, ends_px, ranges_m)
     _, S, _ = span_frame(ends_cam(camera, ends_px, ranges_m))
@@ -158,7 +161,6 @@ def fit_paper(
         curve = np.stack([np.asarray(cx_)[0], np.asarray(ry_)[0]], axis=1)
     else:
         curve = np.stack([dense_cols, np.asarray(rows_best)[0]], axis=1)
-    _, S, _ = span_frame(ends_cam(camera, ends, ranges))
     t_total = time.perf_counter() - t_start
     return PaperFit(
         timings_s={"evidence": t_ev, "search": t_total - t_ev},

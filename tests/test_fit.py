@@ -97,6 +97,32 @@ def test_grad_of_fitness_matches_finite_differences():
     np.testing.assert_allclose(g, fd, rtol=0.05, atol=1e-3 * np.max(np.abs(fd)))
 
 
+_COMPILES = {"on": False, "n": 0}
+
+
+def _count_backend_compiles(event, duration, **kw):
+    if _COMPILES["on"] and event == "/jax/core/compile/backend_compile_duration":
+        _COMPILES["n"] += 1
+
+
+jax.monitoring.register_event_duration_secs_listener(_count_backend_compiles)
+
+
+@pytest.mark.parametrize("method", ["refine", "paper"])
+def test_no_xla_compilation_on_a_second_record_of_the_same_size(method):
+    """Every XLA compilation counts, eager ops included (an eager loop over a
+    fresh closure compiles on every call)."""
+    _, img, rec = paper_view(0)
+    _, img2, rec2 = paper_view(1)
+    sagjax.measure(rec, image=img, method=method)
+    _COMPILES.update(on=True, n=0)
+    try:
+        sagjax.measure(rec2, image=img2, method=method)
+    finally:
+        _COMPILES["on"] = False
+    assert _COMPILES["n"] == 0
+
+
 def test_no_recompilation_for_same_image_size():
     """A second record of the same image size (other span, other ends) must not trace again."""
     _, img, rec = paper_view(0)
