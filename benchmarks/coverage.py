@@ -349,7 +349,11 @@ def _wire_std(r) -> float:
     """Combined budget std of the image rows: the random wire localisation
     and (sagjax >= the wire-bias change) its smooth systematic part."""
     return math.sqrt(
-        sum(b["contribution_m"] ** 2 for b in r["budget"] if b["input"].startswith("wire localisation"))
+        sum(
+            b["contribution_m"] ** 2
+            for b in r["budget"]
+            if b["input"].startswith("wire localisation")
+        )
     )
 
 

@@ -225,11 +225,11 @@ show(fig, "02_error_sweeps.png")
 #
 # The linear budget linearises the measurement model at the optimum; the MCMC
 # samples it. Where the two 95 % intervals agree (GUM Supplement 1's check,
-# `uncertainty["linear_vs_mcmc"]`), the cheap linear one is adequate. The chain
-# here is short to keep the notebook quick (a chain shorter than 50
-# autocorrelation times is reported as `uncertainty_unreliable`), so its
-# quantiles carry Monte Carlo noise of the same order as the 0.1 u tolerance of
-# that check.
+# `uncertainty["linear_vs_mcmc"]`), the cheap linear one is adequate. The
+# sampler runs its defaults (32 walkers x 1000 steps; a chain shorter than 50
+# autocorrelation times would be reported as `uncertainty_unreliable`); its
+# quantiles still carry Monte Carlo noise of a few hundredths of u, below the
+# 0.1 u tolerance of that check.
 
 # %%
 base_scene = scenes[tuple(sorted(SCENE_DEFAULTS.items()))]
@@ -238,9 +238,7 @@ gray = gray_of(base_scene)
 t0 = time.perf_counter()
 lin = sagjax.measure(rec, image=gray, uncertainty="linear")
 t1 = time.perf_counter()
-mc = sagjax.measure(
-    rec, image=gray, uncertainty="mcmc", mcmc_options=dict(n_steps=2000, burn=300, seed=1)
-)
+mc = sagjax.measure(rec, image=gray, uncertainty="mcmc", mcmc_options=dict(seed=1))
 t2 = time.perf_counter()
 truth = base_scene.truth["sag_m"]
 print(f"true sag {truth:.4f} m")
@@ -262,3 +260,13 @@ print(
     f"linear adequate = {cmp_['linear_adequate']}"
 )
 show(sagjax.plot.posterior(mc), "02_posterior.png")
+
+# %% [markdown]
+# The joint posterior of the sag and the four inputs that move it most (by
+# their budget contributions): tilted ellipses show which input errors trade
+# off against each other, and a curved or lopsided cloud would be where the
+# linear budget stops being good enough.
+
+# %%
+print("main parameters:", ", ".join(sagjax.plot.main_parameters(mc)))
+show(sagjax.plot.corner_plot(mc), "02_corner.png")

@@ -121,6 +121,7 @@ def _cmd_measure(args) -> int:
                     extra["budget"] = plot.budget_bars
                 if m.uncertainty and "mcmc" in m.uncertainty:
                     extra["posterior"] = plot.posterior
+                    extra["corner"] = plot.corner_plot
                 for tag, fn in extra.items():
                     p = out.with_name(f"{out.stem}_{tag}{out.suffix or '.png'}")
                     if p.resolve() not in inputs:

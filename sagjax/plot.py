@@ -5,6 +5,8 @@
   and the sag (with its interval) written on it.
 - `fitness_profile`: fitness against the searched sag/span ratio.
 - `posterior`: the sag posterior with its 95 % interval (uncertainty="mcmc").
+- `corner_plot`: the joint posterior of the sag and the inputs that move it
+  most (uncertainty="mcmc"), drawn with the `corner` package.
 - `budget_bars`: the linear budget's contributions as a bar chart.
 """
 
@@ -143,6 +145,43 @@ def posterior(measurement, out_path=None):
     fig.tight_layout()
     if out_path is not None:
         fig.savefig(out_path, dpi=110)
+        plt.close(fig)
+    return fig
+
+
+def main_parameters(measurement, n: int = 4) -> list[str]:
+    """The `n` sampled inputs with the largest budget contributions (the
+    parameters worth a look in a corner plot), largest first."""
+    u = measurement.uncertainty or {}
+    names = list(u.get("_names") or [])
+    ranked = sorted(measurement.budget or [], key=lambda r: -abs(r["contribution_m"]))
+    return [r["input"] for r in ranked if r["input"] in names][:n]
+
+
+def corner_plot(measurement, out_path=None, *, n_params: int = 4, max_points: int = 20000):
+    """Corner plot of the posterior samples: the sag and the `n_params` inputs
+    that contribute most to its uncertainty (needs uncertainty="mcmc")."""
+    import corner
+
+    plt = _mpl()
+    u = measurement.uncertainty or {}
+    if u.get("_samples") is None:
+        raise ValueError("corner_plot needs a measurement made with uncertainty='mcmc'")
+    names = list(u["_names"])
+    chosen = main_parameters(measurement, n_params)
+    cols = [np.asarray(u["_sag_samples_m"], float)]
+    cols += [np.asarray(u["_samples"], float)[:, names.index(c)] for c in chosen]
+    data = np.stack(cols, axis=1)
+    step = max(1, len(data) // max_points)  # thin for drawing only
+    fig = corner.corner(
+        data[::step],
+        labels=["sag (m)", *chosen],
+        quantiles=[0.025, 0.5, 0.975],
+        show_titles=False,
+        label_kwargs={"fontsize": 8},
+    )
+    if out_path is not None:
+        fig.savefig(out_path, dpi=90)
         plt.close(fig)
     return fig
 

@@ -8,6 +8,8 @@ fixture; the other tests reuse its fit, so the JAX functions compile once
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import jax
 import jax.numpy as jnp
@@ -196,7 +198,9 @@ def test_wire_bias_is_a_stated_input_that_does_not_average_down(case):
     assert row["std"] == rec.wire_bias_px
     with jax.enable_x64(True):
         none = U.linear_budget(case["m"].fit, rec.with_(wire_bias_px=0.0), case["camera"])
-        big = U.linear_budget(case["m"].fit, rec.with_(wire_bias_px=2 * rec.wire_bias_px), case["camera"])
+        big = U.linear_budget(
+            case["m"].fit, rec.with_(wire_bias_px=2 * rec.wire_bias_px), case["camera"]
+        )
     assert all(r["input"] != U.WIRE_BIAS_ROW for r in none.budget)
     assert none.std_m < lin.std_m < big.std_m
     # The rows' quadrature sum without the bias row is the no-bias std.
@@ -262,3 +266,17 @@ def test_mcmc_marginals_match_the_gaussian_posterior(case):
 def test_truth_inside_the_interval(case):
     lo, hi = case["m"].interval_95_m
     assert lo <= case["scene"].truth["sag_m"] <= hi
+
+
+def test_corner_plot_of_the_main_parameters(case, tmp_path):
+    from sagjax import plot
+
+    m = case["m"]
+    main = plot.main_parameters(m)
+    ranked = [r["input"] for r in m.budget if r["input"] in m.uncertainty["_names"]]
+    assert main == ranked[:4]
+    out = tmp_path / "corner.png"
+    plot.corner_plot(m, out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="uncertainty='mcmc'"):
+        plot.corner_plot(dataclasses.replace(m, uncertainty=None))
