@@ -732,6 +732,7 @@ def library_fingerprint() -> dict:
 
 
 def main(argv=None) -> int:
+    global TARGET_PX  # one image size per run; read by run_trial and the report
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument(
         "--n", type=int, default=None, help="trials with an interval to collect (400; --quick: 20)"
@@ -749,12 +750,22 @@ def main(argv=None) -> int:
     ap.add_argument("--report", action="store_true", help="only summarise the checkpoint")
     ap.add_argument("--checkpoint", type=Path, default=None)
     ap.add_argument("--name", default=None, help="result file name (default: coverage)")
+    ap.add_argument(
+        "--image-px",
+        type=int,
+        default=TARGET_PX,
+        help=f"longer image side the scenes are rendered at (default {TARGET_PX})",
+    )
     args = ap.parse_args(argv)
+    TARGET_PX = args.image_px
     n = args.n or (20 if args.quick else 400)
     mcmc_options = dict(QUICK_MCMC) if args.quick else None
     use_mcmc = not args.no_mcmc
     tag = (
-        ("quick_" if args.quick else "") + ("nomcmc_" if args.no_mcmc else "") + f"seed{args.seed}"
+        ("quick_" if args.quick else "")
+        + ("nomcmc_" if args.no_mcmc else "")
+        + (f"{TARGET_PX}px_" if TARGET_PX != 2000 else "")
+        + f"seed{args.seed}"
     )
     ckpt = args.checkpoint or RESULTS / f"coverage_trials_{tag}.jsonl"
     max_scenes = args.max_scenes or 8 * n
@@ -769,6 +780,7 @@ def main(argv=None) -> int:
         "command": "python benchmarks/coverage.py"
         + (" --quick" if args.quick else f" --n {n}")
         + (f" --seed {args.seed}" if args.seed else "")
+        + (f" --image-px {TARGET_PX}" if TARGET_PX != 2000 else "")
         + (" --no-mcmc" if args.no_mcmc else ""),
     }
     rows = load_trials(ckpt)

@@ -18,7 +18,14 @@ import numpy as np
 
 from ._camera import CameraError, camera_std_from_dict, read_camera_dict
 
-__all__ = ["Record", "RecordError", "load_record", "record_from_dict", "DEFAULTS"]
+__all__ = [
+    "Record",
+    "RecordError",
+    "load_record",
+    "record_from_dict",
+    "DEFAULTS",
+    "default_wire_bias_px",
+]
 
 
 class RecordError(ValueError):
@@ -36,14 +43,22 @@ DEFAULTS = {
     "range_scale_sigma": 0.0,
     # A phone levelled with its accelerometer: a few tenths of a degree.
     "level_sigma_deg": [0.2, 0.2],
-    # Systematic wire-localisation error: RMS (px) of a smooth bias of the
-    # located wire centreline along the span (blur and JPEG asymmetry, a line
-    # or an edge running close beside the wire), a Type B input. 0.3 px is
-    # what 264 synthetic coverage trials (benchmarks/coverage.py, seed 0, sub-
-    # pixel wires, clutter, JPEG) needed for 95 % intervals to cover ~95 %;
-    # benchmarks/results/coverage.md checks it on a fresh seed.
-    "wire_bias_px": 0.3,
+    # Systematic wire-localisation error: RMS of a smooth bias of the located
+    # wire centreline along the span (blur and JPEG asymmetry, a line or an
+    # edge running close beside the wire), a Type B input, as a share of the
+    # image's longer side (the blur, the wire's width and its neighbours'
+    # distances all grow in pixels with the pixel count): 1.5e-4, i.e. 0.3 px
+    # at 2000 px, 0.85 px at 25 MP. Calibrated on synthetic coverage trials
+    # at 2000 px (benchmarks/coverage.py, seed 0, sub-pixel wires, clutter,
+    # JPEG); checked on fresh seeds at 2000 and 4000 px (results/coverage*.md).
+    # A record's `wire_bias_px` overrides it.
+    "wire_bias_share_of_image": 1.5e-4,
 }
+
+
+def default_wire_bias_px(width_px: int, height_px: int) -> float:
+    """The default systematic wire-localisation error (px) for an image size."""
+    return DEFAULTS["wire_bias_share_of_image"] * max(int(width_px), int(height_px))
 
 
 @dataclass(frozen=True)
@@ -63,7 +78,7 @@ class Record:
         default_factory=lambda: np.asarray(DEFAULTS["level_sigma_deg"], float)
     )
     camera_std: np.ndarray | None = None  # (9,) in Camera.params() order, or None
-    wire_bias_px: float = DEFAULTS["wire_bias_px"]
+    wire_bias_px: float | None = None  # None: default_wire_bias_px(image size)
     pixel_grid: str = "displayed"
     name: str = ""
     source: Path | None = None

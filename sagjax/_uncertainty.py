@@ -40,13 +40,14 @@ import optimistix as optx
 from . import _result as R
 from ._camera import PARAM_NAMES, Camera
 from ._geometry import image_curve_px, span_summary
+from ._record import default_wire_bias_px
 from ._refine import wire_points
 
 # Systematic wire-localisation error: a smooth bias b(t) of the located wire
 # points along their normals, b(t) = sum_j beta_j P_j(2t - 1) with Legendre
 # polynomials P_0..P_{N_BIAS-1} normalised to unit RMS over the wire points
-# and beta_j ~ N(0, wire_bias_px^2 / N_BIAS), so the field's expected RMS is
-# the record's `wire_bias_px`. Random scatter averages down over hundreds of
+# and beta_j ~ N(0, b^2 / N_BIAS), so the field's expected RMS is b, the
+# record's `wire_bias_px` (default: a share of the image size, see _record). Random scatter averages down over hundreds of
 # stations; a bias that is smooth along the span does not, and the sag is
 # most sensitive to exactly that (a bent-up middle reads as less sag).
 N_BIAS = 4
@@ -173,6 +174,13 @@ def bias_basis(t: np.ndarray, weights: np.ndarray, n: int = N_BIAS) -> np.ndarra
     return np.stack(cols, axis=1)
 
 
+def wire_bias_px(rec, camera: Camera) -> float:
+    """The record's systematic wire-localisation error, or the image-size default."""
+    if rec.wire_bias_px is not None:
+        return float(rec.wire_bias_px)
+    return default_wire_bias_px(camera.width_px, camera.height_px)
+
+
 def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
     t, wire, normals, weights = wire_points(fit.stations)
     mean = np.zeros(N_THETA)
@@ -185,7 +193,7 @@ def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
     std[_CAM] = 0.0 if rec.camera_std is None else rec.camera_std
     mean[_ROLL], mean[_PITCH] = rec.roll_deg, rec.pitch_deg
     std[_ROLL], std[_PITCH] = rec.level_sigma_deg
-    std[_BIAS] = rec.wire_bias_px / np.sqrt(N_BIAS)
+    std[_BIAS] = wire_bias_px(rec, camera) / np.sqrt(N_BIAS)
     problem = Problem(
         model=fit.model,
         camera=camera,
@@ -306,12 +314,12 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
             "contribution_m": wire_c,
         }
     )
-    if rec.wire_bias_px > 0:
+    if wire_bias_px(rec, camera) > 0:
         rows.append(
             {
                 "input": WIRE_BIAS_ROW,
                 "estimate": 0.0,
-                "std": float(rec.wire_bias_px),
+                "std": wire_bias_px(rec, camera),
                 "sensitivity": None,
                 "contribution_m": float(np.sqrt(np.sum(prior_rows[_BIAS] ** 2))),
             }

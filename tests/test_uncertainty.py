@@ -193,14 +193,17 @@ def test_wire_bias_is_a_stated_input_that_does_not_average_down(case):
     worth far more than the random wire row: a bias smooth along the span
     moves every station the same way, while the scatter of m stations
     averages down like 1/sqrt(m)."""
-    lin, rec = case["lin"], case["rec"]
+    lin, rec, camera = case["lin"], case["rec"], case["camera"]
     row = _budget_row(lin, U.WIRE_BIAS_ROW)
-    assert row["std"] == rec.wire_bias_px
+    # Default: a share of the image's longer side (700 x 525 px here).
+    assert rec.wire_bias_px is None
+    assert row["std"] == pytest.approx(1.5e-4 * 700)
+    b = row["std"]
     with jax.enable_x64(True):
-        none = U.linear_budget(case["m"].fit, rec.with_(wire_bias_px=0.0), case["camera"])
-        big = U.linear_budget(
-            case["m"].fit, rec.with_(wire_bias_px=2 * rec.wire_bias_px), case["camera"]
-        )
+        none = U.linear_budget(case["m"].fit, rec.with_(wire_bias_px=0.0), camera)
+        same = U.linear_budget(case["m"].fit, rec.with_(wire_bias_px=b), camera)
+        big = U.linear_budget(case["m"].fit, rec.with_(wire_bias_px=2 * b), camera)
+    assert same.std_m == pytest.approx(lin.std_m, rel=1e-9)
     assert all(r["input"] != U.WIRE_BIAS_ROW for r in none.budget)
     assert none.std_m < lin.std_m < big.std_m
     # The rows' quadrature sum without the bias row is the no-bias std.
