@@ -64,8 +64,11 @@ def _default(o):
     raise TypeError(type(o))
 
 
-def write_results(name: str, data: dict, markdown: str) -> tuple[Path, Path]:
-    """Write results/<name>.json and results/<name>.md; returns both paths."""
+def write_results(
+    name: str, data: dict, markdown: str, rerun: str | None = None
+) -> tuple[Path, Path]:
+    """Write results/<name>.json and results/<name>.md; returns both paths.
+    `rerun` is the command that reproduces them (default: the script named `name`)."""
     RESULTS.mkdir(parents=True, exist_ok=True)
     data = {"benchmark": name, "machine": machine(), **data}
     pj, pm = RESULTS / f"{name}.json", RESULTS / f"{name}.md"
@@ -74,7 +77,7 @@ def write_results(name: str, data: dict, markdown: str) -> tuple[Path, Path]:
     head = (
         f"# {name}\n\nMeasured {m['date_utc']} on {m['cpu']} ({m['cores']} cores, "
         f"{m['memory_gb']} GB), JAX {m['jax']} ({m['jax_backend']}), OpenCV {m['opencv']}, "
-        f"load {m['load_avg_1min']:.2f}.\nRerun: `python benchmarks/{name}.py`\n\n"
+        f"load {m['load_avg_1min']:.2f}.\nRerun: `{rerun or f'python benchmarks/{name}.py'}`\n\n"
     )
     pm.write_text(head + markdown)
     return pj, pm

@@ -110,10 +110,13 @@ def placed(
     )
 
 
+WIRE_BIAS_PX = None  # None: the library's default (a share of the image size); --wire-bias-px
+
+
 def record_for(scene, range_sigma_m: float) -> dict:
     cam = scene.record["camera"]
     f = 0.5 * (cam["fx"] + cam["fy"])
-    return dict(
+    rec = dict(
         scene.record,
         image="scene.jpg",
         click_sigma_px=2.0,
@@ -121,6 +124,9 @@ def record_for(scene, range_sigma_m: float) -> dict:
         camera_std={"fx": 0.002 * f, "fy": 0.002 * f, "cx": 2.0, "cy": 2.0},
         level_sigma_deg=[0.2, 0.2],
     )
+    if WIRE_BIAS_PX is not None:
+        rec["wire_bias_px"] = WIRE_BIAS_PX
+    return rec
 
 
 GROUPS = (
@@ -236,10 +242,16 @@ def markdown(rows: list[dict]) -> str:
     L = [
         "Command: `python benchmarks/budget_physics.py"
         + (" --quick" if len(rows) <= 3 else "")
+        + (f" --wire-bias-px {WIRE_BIAS_PX:g}" if WIRE_BIAS_PX is not None else "")
         + "`\n",
         "Paper field span (31.6 m, sag 3.193 m) rendered by `sagjax.synth`; record = true inputs, "
-        "stated u: click 2 px, fx/fy 0.2 % of f, cx/cy 2 px, levelling 0.2 deg, range as listed. "
-        '`measure(..., uncertainty="linear")`. Shares are of u^2(sag).\n',
+        "stated u: click 2 px, fx/fy 0.2 % of f, cx/cy 2 px, levelling 0.2 deg, range as listed, "
+        + (
+            f"systematic wire localisation {WIRE_BIAS_PX:g} px. "
+            if WIRE_BIAS_PX is not None
+            else "systematic wire localisation: the library default (1.5e-4 of the image's longer side). "
+        )
+        + '`measure(..., uncertainty="linear")`. Shares are of u^2(sag).\n',
         "| case | d (m, to midspan) | range u (m) | status | u(sag) (mm) | u/sag | ranges | clicks | camera | levelling | wire | top rows (contribution, mm) | (r1 s1 + r2 s2)/sag | range rows mm (symmetric-view expectation) | fy row mm (S u(fy)/fy) | end 1 x row mm (2 S/span r1 u/f) |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -274,7 +286,15 @@ def markdown(rows: list[dict]) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument(
+        "--wire-bias-px",
+        type=float,
+        default=None,
+        help="state this systematic wire-localisation error instead of the library default",
+    )
     args = ap.parse_args(argv)
+    global WIRE_BIAS_PX
+    WIRE_BIAS_PX = args.wire_bias_px
     rows = []
     for label, spec, rs in cases(args.quick):
         try:
@@ -290,7 +310,12 @@ def main(argv=None) -> int:
         rows.append(r)
         print(label, r["status"], r.get("u_m"), r.get("variance_shares"), flush=True)
     name = "budget_physics_quick" if args.quick else "budget_physics"
-    write_results(name, {"quick": args.quick, "cases": rows}, markdown(rows))
+    if WIRE_BIAS_PX is not None:
+        name += f"_wire_bias_{WIRE_BIAS_PX:g}px"
+    rerun = "python benchmarks/budget_physics.py" + (" --quick" if args.quick else "")
+    if WIRE_BIAS_PX is not None:
+        rerun += f" --wire-bias-px {WIRE_BIAS_PX:g}"
+    write_results(name, {"quick": args.quick, "cases": rows}, markdown(rows), rerun=rerun)
     return 0
 
 

@@ -856,8 +856,10 @@ def _near_class(r) -> str:
 def _write(rows, meta, tag, name=None):
     data, md = summarise([r for r in rows if r["status"] != "crash"], meta)
     data["crashes"] = [r for r in rows if r["status"] == "crash"]
-    name = name or ("coverage" if tag == "seed0" else f"coverage_{tag}")
-    write_results(name, data, md)
+    default = "coverage" if tag == "seed0" else f"coverage_{tag}"
+    name = name or default
+    rerun = meta["command"] + (f" --name {name}" if name != default else "")
+    write_results(name, data, md, rerun=rerun)
 
 
 if __name__ == "__main__":
