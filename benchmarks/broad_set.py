@@ -846,7 +846,7 @@ def failure_list(rows: list[dict], seed: int, library: dict | None = None) -> st
             f"neigh {s['n_neighbour_phases']}, neutral {int(s['neutral_cable'])}, "
             f"cross {s['n_crossing_lines']}, occl {100 * s['occluded_fraction']:.0f} %"
         )
-        pic = f"[png](broad_set_failures/{r['index']:03d}.png)" if r.get("picture") else ""
+        pic = f"[png]({FAIL_DIR.name}/{r['index']:03d}.png)" if r.get("picture") else ""
         diag = r["diagnosis"]["text"]
         note = REVIEWED.get((seed, r["index"]))
         if note:
@@ -1042,7 +1042,9 @@ def report_only() -> int:
     head = (
         f"# {NAME}\n\nMeasured {m['date_utc']} on {m['cpu']} ({m['cores']} cores, "
         f"{m['memory_gb']} GB), JAX {m['jax']} ({m['jax_backend']}), OpenCV {m['opencv']}, "
-        f"load {m['load_avg_1min']:.2f}.\nRerun: `python benchmarks/{NAME}.py`\n\n"
+        f"load {m['load_avg_1min']:.2f}.\nRerun: `python benchmarks/broad_set.py"
+        + (f" --seed {data['args']['seed']}" if data["args"].get("seed") else "")
+        + "`\n\n"
     )
     (RESULTS / f"{NAME}.md").write_text(head + md)
     print(f"rewrote {RESULTS / f'{NAME}.md'} from the stored run")
@@ -1066,6 +1068,10 @@ def main(argv=None) -> int:
         help="rewrite results/broad_set.md from results/broad_set.json (no measuring)",
     )
     args = ap.parse_args(argv)
+    global NAME, FAIL_DIR  # another seed gets its own result files and pictures
+    if args.seed != 0:
+        NAME = f"broad_set_seed{args.seed}"
+        FAIL_DIR = RESULTS / f"{NAME}_failures"
     if args.report_only:
         return report_only()
     if args.quick:
@@ -1124,7 +1130,12 @@ def main(argv=None) -> int:
         "wall_time_s": wall,
         "scenes": rows,
     }
-    pj, pm = write_results(NAME, data, md)
+    pj, pm = write_results(
+        NAME,
+        data,
+        md,
+        rerun="python benchmarks/broad_set.py" + (f" --seed {args.seed}" if args.seed else ""),
+    )
     print(table)
     print(f"wrote {pj} and {pm}")
     return 0
