@@ -376,6 +376,18 @@ PROPOSAL_DOF = 5.0  # Student-t degrees of freedom of the independence proposal
 PROPOSAL_SCALE = 1.2  # proposal spread / Laplace spread: a little wider than the guess
 
 
+def cov_sqrt(cov: np.ndarray) -> np.ndarray:
+    """A square root L (L L^T = cov) that also exists for a covariance that
+    is singular or slightly indefinite from round-off (pinv of J^T J). The
+    parameters' scales differ by many orders (k ~ 1e-3, fx ~ 1e3 px), so the
+    root is taken of the correlation matrix, whose eigenvalues are clipped
+    at 1e-12, and scaled back by the standard deviations."""
+    cov = 0.5 * (cov + cov.T)
+    d = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
+    w, V = np.linalg.eigh(cov / np.outer(d, d))
+    return d[:, None] * (V * np.sqrt(np.clip(w, 1e-12, None)))
+
+
 def independence_move(mode, cov, dof: float = PROPOSAL_DOF, scale: float = PROPOSAL_SCALE):
     """emcee move: independence Metropolis-Hastings with a multivariate
     Student-t proposal q centred on `mode` with shape scale^2 * cov. The
@@ -386,7 +398,7 @@ def independence_move(mode, cov, dof: float = PROPOSAL_DOF, scale: float = PROPO
 
     mode = np.asarray(mode, float)
     ndim = len(mode)
-    L = scale * np.linalg.cholesky(cov + 1e-18 * np.eye(ndim))
+    L = scale * cov_sqrt(cov)
 
     def log_q(x):  # up to a constant
         y = np.linalg.solve(L, (x - mode).T)  # (ndim, K)
@@ -415,7 +427,7 @@ def run_mcmc(lin: Linear, *, n_walkers=None, n_steps=1000, burn=200, seed=0, pro
         return np.asarray(_lp_batch(problem, theta_full, fi, jnp.asarray(z)))
 
     rng = np.random.default_rng(seed)
-    L = np.linalg.cholesky(lin.cov + 1e-18 * np.eye(ndim))
+    L = cov_sqrt(lin.cov)
     # Walkers start spread like the Laplace posterior itself: an ensemble started
     # too tight needs many autocorrelation times to inflate (measured: marginal
     # stds ~5 % low after 400 burn-in steps from 0.3 sigma).

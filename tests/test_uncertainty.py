@@ -283,3 +283,22 @@ def test_corner_plot_of_the_main_parameters(case, tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="uncertainty='mcmc'"):
         plot.corner_plot(dataclasses.replace(m, uncertainty=None))
+
+
+def test_cov_sqrt_on_disparate_scales_and_singular_covariances():
+    rng = np.random.default_rng(4)
+    A = rng.standard_normal((6, 6))
+    scales = np.array([1e-6, 1e-3, 1.0, 10.0, 1e3, 1e4])
+    cov = (A @ A.T + 0.1 * np.eye(6)) * np.outer(scales, scales)
+    L = U.cov_sqrt(cov)
+    np.testing.assert_allclose(L @ L.T, cov, rtol=1e-9, atol=0)
+    # Rank-deficient (two identical parameters) and a round-off negative
+    # eigenvalue: still a finite root that reproduces the covariance.
+    B = rng.standard_normal((5, 4))
+    sing = B @ B.T
+    sing[4, :] = sing[3, :]
+    sing[:, 4] = sing[:, 3]
+    sing -= 1e-14 * np.eye(5)
+    Ls = U.cov_sqrt(sing)
+    assert np.all(np.isfinite(Ls))
+    np.testing.assert_allclose(Ls @ Ls.T, sing, atol=1e-9 * np.abs(sing).max())
