@@ -29,8 +29,6 @@ import os
 import tempfile
 from pathlib import Path
 
-import matplotlib.pyplot as plt
-
 import sagjax
 import sagjax.plot
 from sagjax.cli import enable_compilation_cache
@@ -47,18 +45,8 @@ print("figures go to", OUT)
 
 
 def show(fig, name: str) -> Path:
-    """Save `fig` under OUT, close it, and display the PNG when inside Jupyter."""
-    path = OUT / name
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    try:
-        from IPython import get_ipython
-        from IPython.display import Image, display
-    except ImportError:  # plain Python without IPython: the file is the output
-        return path
-    if get_ipython() is not None:
-        display(Image(filename=str(path)))
-    return path
+    """Save `fig` as OUT/name and display it inline in Jupyter."""
+    return sagjax.plot.save_and_show(fig, OUT / name)
 
 
 # %% [markdown]

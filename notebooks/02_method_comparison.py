@@ -54,18 +54,8 @@ OUT.mkdir(parents=True, exist_ok=True)
 
 
 def show(fig, name: str) -> Path:
-    """Save `fig` under OUT, close it, and display the PNG when inside Jupyter."""
-    path = OUT / name
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    try:
-        from IPython import get_ipython
-        from IPython.display import Image, display
-    except ImportError:  # plain Python without IPython: the file is the output
-        return path
-    if get_ipython() is not None:
-        display(Image(filename=str(path)))
-    return path
+    """Save `fig` as OUT/name and display it inline in Jupyter."""
+    return sagjax.plot.save_and_show(fig, OUT / name)
 
 
 # %% [markdown]

@@ -31,6 +31,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import sagjax
+import sagjax.plot
 from sagjax import synth
 from sagjax._chessboard import random_board_poses, render_chessboard
 from sagjax.calibrate import calibrate, write_camera_json
@@ -44,18 +45,8 @@ print("photos and camera file in", WORK)
 
 
 def show(fig, name: str) -> Path:
-    """Save `fig` under OUT, close it, and display the PNG when inside Jupyter."""
-    path = OUT / name
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    try:
-        from IPython import get_ipython
-        from IPython.display import Image, display
-    except ImportError:  # plain Python without IPython: the file is the output
-        return path
-    if get_ipython() is not None:
-        display(Image(filename=str(path)))
-    return path
+    """Save `fig` as OUT/name and display it inline in Jupyter."""
+    return sagjax.plot.save_and_show(fig, OUT / name)
 
 
 # %% [markdown]

@@ -314,12 +314,13 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
             "contribution_m": wire_c,
         }
     )
-    if wire_bias_px(rec, camera) > 0:
+    bias_px = wire_bias_px(rec, camera)
+    if bias_px > 0:
         rows.append(
             {
                 "input": WIRE_BIAS_ROW,
                 "estimate": 0.0,
-                "std": wire_bias_px(rec, camera),
+                "std": bias_px,
                 "sensitivity": None,
                 "contribution_m": float(np.sqrt(np.sum(prior_rows[_BIAS] ** 2))),
             }

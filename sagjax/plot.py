@@ -8,6 +8,8 @@
 - `corner_plot`: the joint posterior of the sag and the inputs that move it
   most (uncertainty="mcmc"), drawn with the `corner` package.
 - `budget_bars`: the linear budget's contributions as a bar chart.
+- `save_and_show`: write a figure to a file, close it, and display the PNG
+  inline when running inside Jupyter (what the notebooks use).
 """
 
 from __future__ import annotations
@@ -23,6 +25,23 @@ def _mpl():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def save_and_show(fig, path: str | Path, *, dpi: int = 80) -> Path:
+    """Save `fig` to `path`, close it, and display the PNG when inside Jupyter
+    (in plain Python the file is the output)."""
+    plt = _mpl()
+    path = Path(path)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    try:
+        from IPython import get_ipython
+        from IPython.display import Image, display
+    except ImportError:
+        return path
+    if get_ipython() is not None:
+        display(Image(filename=str(path)))
+    return path
 
 
 def _sag_point(curve: np.ndarray, ends: np.ndarray) -> int:
