@@ -1023,6 +1023,10 @@ def library_fingerprint() -> dict:
     return {"sagjax_sources_sha256": h.hexdigest()[:16], "sagjax_path": str(root)}
 
 
+def rerun_command(seed: int) -> str:
+    return "python benchmarks/broad_set.py" + (f" --seed {seed}" if seed else "")
+
+
 def report_only() -> int:
     """Rebuild the markdown from the stored run (e.g. after adding visual notes)."""
     import json
@@ -1042,9 +1046,7 @@ def report_only() -> int:
     head = (
         f"# {NAME}\n\nMeasured {m['date_utc']} on {m['cpu']} ({m['cores']} cores, "
         f"{m['memory_gb']} GB), JAX {m['jax']} ({m['jax_backend']}), OpenCV {m['opencv']}, "
-        f"load {m['load_avg_1min']:.2f}.\nRerun: `python benchmarks/broad_set.py"
-        + (f" --seed {data['args']['seed']}" if data["args"].get("seed") else "")
-        + "`\n\n"
+        f"load {m['load_avg_1min']:.2f}.\nRerun: `{rerun_command(data['args'].get('seed', 0))}`\n\n"
     )
     (RESULTS / f"{NAME}.md").write_text(head + md)
     print(f"rewrote {RESULTS / f'{NAME}.md'} from the stored run")
@@ -1134,7 +1136,7 @@ def main(argv=None) -> int:
         NAME,
         data,
         md,
-        rerun="python benchmarks/broad_set.py" + (f" --seed {args.seed}" if args.seed else ""),
+        rerun=rerun_command(args.seed),
     )
     print(table)
     print(f"wrote {pj} and {pm}")

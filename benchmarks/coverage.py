@@ -420,34 +420,24 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
     z_lin_kept = _z(kept, lambda r: r["linear"]["sag_m"], lambda r: r["linear"]["std_m"])
     # Error split: what the input errors explain vs the rest (image side).
     sign, slope = _sensitivity_sign(with_iv) if with_iv else (1.0, float("nan"))
-    pred = np.array([_predicted_input_error(r, sign)[0] for r in with_iv])
-    u_in = np.array([_predicted_input_error(r, sign)[1] for r in with_iv])
+    pred_u = np.array([_predicted_input_error(r, sign) for r in with_iv]).reshape(-1, 2)
+    pred, u_in = pred_u[:, 0], pred_u[:, 1]
     u_wire = np.array([_wire_std(r) for r in with_iv])
     err = np.array([r["linear"]["sag_m"] - r["true_sag_m"] for r in with_iv])
     rest = err - pred
+    z_image = rest / np.maximum(u_wire, 1e-300)
+    near = np.array([_near_class(r) for r in with_iv], dtype=object)
     split = {
         "sensitivity_sign_used": sign,
         "slope_error_on_library_prediction": slope,
         "z_inputs_part (pred / u_inputs)": _zstats(pred / np.maximum(u_in, 1e-300)),
-        "z_image_part (rest / u_wire)": _zstats(rest / np.maximum(u_wire, 1e-300)),
+        "z_image_part (rest / u_wire)": _zstats(z_image),
         "z_total_linear": _zstats(z_lin),
         "z_image_part, another conductor < 3 px": _zstats(
-            np.array(
-                [
-                    x
-                    for x, r in zip(rest / np.maximum(u_wire, 1e-300), with_iv, strict=True)
-                    if _near_class(r).startswith("another")
-                ]
-            )
+            z_image[[c.startswith("another") for c in near]]
         ),
         "z_image_part, nearest other conductor >= 3 px": _zstats(
-            np.array(
-                [
-                    x
-                    for x, r in zip(rest / np.maximum(u_wire, 1e-300), with_iv, strict=True)
-                    if _near_class(r).startswith("nearest")
-                ]
-            )
+            z_image[[c.startswith("nearest") for c in near]]
         ),
         "median_share_of_variance_from_wire": float(
             np.median(u_wire**2 / np.maximum(u_wire**2 + u_in**2, 1e-300))
