@@ -165,21 +165,26 @@ class TiledMap:
 def tiles_near_points(
     points_px: np.ndarray, band_px: float, image_shape: tuple[int, int], tile_px: int = TILE_PX
 ) -> np.ndarray:
-    """Unique (iy, ix) of the tiles within `band_px` of any point (N x 2, x/y)."""
+    """Unique (iy, ix) of the tiles within `band_px` of any point (N x 2, x/y), row-major.
+
+    Each point is shifted over a grid of offsets half a tile apart (so no tile
+    the band crosses is skipped) and the tiles hit are marked in a boolean
+    tile grid: no sort of the (points x offsets) keys, which on a 25 MP photo
+    costs more than the filtering it selects.
+    """
     H, W = image_shape
+    ny, nx = -(-H // tile_px), -(-W // tile_px)
     pts = np.asarray(points_px, np.float64).reshape(-1, 2)
     pts = pts[np.all(np.isfinite(pts), axis=1)]
     offs = np.arange(-band_px, band_px + tile_px * 0.5, tile_px * 0.5)
     offs = np.append(offs[offs < band_px], band_px)
-    keys = []
-    for dx in offs:
-        for dy in offs:
-            x, y = pts[:, 0] + dx, pts[:, 1] + dy
-            ok = (x >= 0) & (y >= 0) & (x <= W - 1) & (y <= H - 1)
-            keys.append(np.stack([(y[ok] // tile_px), (x[ok] // tile_px)], axis=1))
-    if not keys:
-        return np.zeros((0, 2), np.int64)
-    return np.unique(np.concatenate(keys).astype(np.int64), axis=0)
+    x = (pts[:, 0, None] + offs[None, :])[:, :, None]  # point, dx, (dy)
+    y = (pts[:, 1, None] + offs[None, :])[:, None, :]  # point, (dx), dy
+    x, y = np.broadcast_arrays(x, y)
+    ok = (x >= 0) & (y >= 0) & (x <= W - 1) & (y <= H - 1)
+    hit = np.zeros((ny, nx), bool)
+    hit[(y[ok] // tile_px).astype(np.int64), (x[ok] // tile_px).astype(np.int64)] = True
+    return np.argwhere(hit).astype(np.int64)
 
 
 def build_tiled_map(

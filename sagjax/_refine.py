@@ -3,7 +3,8 @@ continuously with optimistix (METHOD.md section 5).
 
 Data flow (coarse to fine):
 
-1. A reduced copy of the photo (about 2000 px across) and its ridge map.
+1. A reduced copy of the photo (at most 2000 px across; the factor is 1, 2, 4
+   or 8, done by exact 2 x 2 averaging) and its ridge map.
 2. A grid over the sag/span ratio with the clicked ends fixed: the best
    candidate, and any rival local maximum that fits nearly as well (a rival
    is refined too and kept only if it converges to a different curve).
@@ -11,7 +12,8 @@ Data flow (coarse to fine):
    both ends (bounded by +-3 click sigmas through a tanh, and penalised by the
    click prior, so an end can slide onto the wire but not jump to another).
 4. The ridge map at full resolution (2 px), only on the tiles of a narrow
-   band around that curve: BFGS again.
+   band around that curve: BFGS again. The 1.2 px map of step 5 covers the
+   same tiles and is built meanwhile in a worker thread.
 5. Stations along the curve on a 1.2 px ridge map: the sub-pixel ridge peak
    across the wire. A Levenberg-Marquardt polish fits the curve to these wire
    points (with the click prior); the stations then give the support (how
@@ -28,6 +30,8 @@ once (`curve_fitness`) and used by the grid and both BFGS stages.
 from __future__ import annotations
 
 import math
+import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import partial
 
@@ -47,7 +51,7 @@ from ._geometry import image_curve_px, k_from_sag_ratio, span_summary
 FINE_SIGMAS_PX = (2.0,)  # smoothed-fitness BFGS at full resolution
 STATION_SIGMA_PX = 1.2  # ridge map for the wire points and the final polish
 COARSE_SIGMA_PX = 1.0  # on the reduced image
-COARSE_TARGET_PX = 2000  # reduced image's longer side: faint wires survive a 2-3x reduction
+COARSE_TARGET_PX = 2000  # reduced image's longer side: faint wires survive a 2-4x reduction
 # Step 1e-3 moves mid-span by < 1 reduced pixel for any curve that fits the
 # reduced image; the coarse refinement then goes continuous.
 GRID_RATIO = np.linspace(0.0, 0.3, 301)
@@ -55,6 +59,9 @@ GRID_RATIO = np.linspace(0.0, 0.3, 301)
 # as much as moving one end by sqrt(2 * 50) = 10 click sigmas.
 EVIDENCE_WEIGHT = 50.0
 END_BOUND_SIGMAS = 3.0
+# BFGS stops when a step moves the curve by less than about this (px): the
+# stations' least-squares polish, not BFGS, sets the final sub-pixel position.
+BFGS_TOL_PX = 1e-4
 RIVAL_RATIO = 0.8  # a rival local maximum above this share of the best is a doubt
 STATION_SPACING_PX = 8.0
 PROFILE_HALF_PX = 8.0
@@ -62,15 +69,22 @@ PROFILE_STEP_PX = 0.25
 MAX_STATIONS = 512
 
 
-def _pow2_at_least(n: float, lo: int = 256, hi: int = 16384) -> int:
-    return int(min(max(1 << int(math.ceil(math.log2(max(n, 1)))), lo), hi))
-
-
-def n_samples_for(width_px: int, height_px: int) -> int:
+def n_samples_for(width_px: int, height_px: int, spacing_px: float = 0.8) -> int:
     """Samples along a curve: depends on the image size only (no per-record
-    recompilation); <= 0.8 px apart for a curve as long as 1.3x the image's
-    longer side (a sagging span across the whole frame is ~1.1x)."""
-    return _pow2_at_least(1.3 * max(width_px, height_px) / 0.8)
+    recompilation); <= `spacing_px` apart for a curve as long as 1.3x the
+    image's longer side (a sagging span across the whole frame is ~1.1x).
+    Rounded up to a multiple of 256 (not a power of two: that would sample a
+    25 MP photo up to twice as densely as asked)."""
+    n = 1.3 * max(width_px, height_px, 1) / spacing_px
+    return int(min(max(256 * math.ceil(n / 256), 256), 16384))
+
+
+# Along-curve sample spacing of the smoothed fitness, in the map's own pixels:
+# the maps vary on the scale of their smoothing (>= 1 px), so a trapezoid rule
+# at ~0.75 sigma is exact to well below the evidence noise, and the BFGS
+# stages cost in proportion to the sample count.
+COARSE_SPACING_PX = 1.25
+FINE_SPACING_PX = 1.5
 
 
 # ----------------------------------------------------------------------------
@@ -103,7 +117,12 @@ SAT_OVER_BACKGROUND = 8.0
 
 
 def _saturation(values: np.ndarray) -> float:
-    v = values[values > 0]
+    # The median of a fixed-stride subsample (<= ~250k values): the background
+    # level needs no more, and a full median of a multi-megapixel map is a
+    # noticeable share of a 25 MP measurement.
+    flat = np.ravel(values)
+    v = flat[:: max(1, flat.size // 250_000)]
+    v = v[v > 0]
     return float(SAT_OVER_BACKGROUND * max(np.median(v) if v.size else 1.0, 1e-3))
 
 
@@ -146,8 +165,17 @@ def span_curve(model: str, camera: Camera, span: Span, k, n: int):
 
 @partial(jax.jit, static_argnames=("model", "n"))
 def grid_fitness(model: str, camera: Camera, span: Span, maps: Maps, k_values, n: int):
-    """Fitness of each k with the ends as given (vectorised over k)."""
-    return jax.vmap(lambda k: curve_fitness(maps, span_curve(model, camera, span, k, n)))(k_values)
+    """Fitness of each k with the ends as given (vectorised over k in batches:
+    a single vmap over all ~300 curves streams ~100 MB of float64
+    intermediates through memory and runs ~1.7x slower on a CPU)."""
+    return jax.lax.map(
+        lambda k: curve_fitness(maps, span_curve(model, camera, span, k, n)),
+        k_values,
+        batch_size=GRID_BATCH,
+    )
+
+
+GRID_BATCH = 64
 
 
 # ----------------------------------------------------------------------------
@@ -163,7 +191,7 @@ class RefineOut(eqx.Module):
     result: optx.RESULTS
 
 
-@partial(jax.jit, static_argnames=("model", "n", "max_steps"))
+@partial(jax.jit, static_argnames=("model", "n", "max_steps", "tol"))
 def refine(
     model: str,
     camera: Camera,
@@ -176,6 +204,7 @@ def refine(
     sigma_px,
     n: int,
     max_steps: int = 64,
+    tol: float = 1e-4,
 ):
     """BFGS over (k, end offsets) from the seed `span.ends_px`, k0.
 
@@ -212,8 +241,9 @@ def refine(
         _, off = unpack(u)
         return norm * (-scale * fitness_of(u) + 0.5 * jnp.sum((off / click_sigma_px) ** 2))
 
-    # Parameters are in ~pixel units: 1e-4 is ~1e-3 px; the polish finishes.
-    solver = optx.BFGS(rtol=1e-4, atol=1e-4)
+    # Parameters are in ~pixel units, so `tol` is ~ a step in px (each BFGS
+    # step costs about a millisecond of XLA overhead, whatever the sample count).
+    solver = optx.BFGS(rtol=tol, atol=tol)
     sol = optx.minimise(loss, solver, u0, max_steps=max_steps, throw=False)
     J1 = fitness_of(sol.value)
     # Never return something worse than the seed.
@@ -423,15 +453,35 @@ class RefineFit:
     polish: dict
 
 
+def coarse_factor(width_px: int, height_px: int) -> int:
+    """Reduction of the coarse image: 1, 2 or a power of two, the smallest that
+    brings the longer side to <= COARSE_TARGET_PX (rounded up to a power of two
+    above 2, so that it is done by repeated exact 2 x 2 averaging, OpenCV's fast
+    path: a 3x INTER_AREA resize of a 25 MP photo costs half a JPEG decode)."""
+    f = max(1, int(math.ceil(max(width_px, height_px) / COARSE_TARGET_PX)))
+    return f if f <= 2 else 1 << int(math.ceil(math.log2(f)))
+
+
 def _reduce(gray: np.ndarray) -> tuple[np.ndarray, float]:
+    """The coarse image (float32) and its factor: pixel i covers full pixels
+    [i f, (i + 1) f), i.e. centre (i + 0.5) f - 0.5, as `Maps.sample` assumes."""
     H, W = gray.shape
-    f = max(1, int(math.ceil(max(H, W) / COARSE_TARGET_PX)))
-    if f == 1:
-        return np.asarray(gray, np.float32), 1.0
-    # Resize first (uint8 input stays uint8: a quarter of the memory traffic),
-    # convert the small copy.
-    small = cv2.resize(gray, (W // f, H // f), interpolation=cv2.INTER_AREA)
-    return small.astype(np.float32), float(f)
+    f = coarse_factor(W, H)
+    small = gray
+    # 2 x 2 area averages. A uint8 photo stays uint8 (a quarter of the memory
+    # traffic) except in the last halving, done in float32 so that the small
+    # copy carries no rounding of its own (0.29 gray rms, as large as a
+    # 4x-averaged photo's noise). Each halving first drops an odd last row or
+    # column: OpenCV's exact 2x path needs even sizes (an odd width is 25x
+    # slower), and floor(W / f) pixels is the size either way.
+    halvings = int(math.log2(f))
+    for i in range(halvings):
+        h, w = small.shape
+        small = small[: h - h % 2, : w - w % 2]
+        if i == halvings - 1:
+            small = small.astype(np.float32)
+        small = cv2.resize(small, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    return np.asarray(small, np.float32), float(f)
 
 
 def _rival_peak(grid_ratio, J, best, min_sep_ratio) -> tuple[int, float]:
@@ -465,8 +515,6 @@ def fit_refine(
     grid_ratio: np.ndarray | None = None,
 ) -> RefineFit:
     """Coarse-to-fine fit (module docstring). Call inside `jax.enable_x64(True)`."""
-    import time
-
     tick = time.perf_counter()
     timings: dict[str, float] = {}
     H, W = gray.shape
@@ -493,7 +541,7 @@ def fit_refine(
     chord_px = float(np.linalg.norm(ends_px[1] - ends_px[0]))
     k_per_px = 8.0 / max(chord_px, 1.0)
     # The reduced map needs only ~1 sample per reduced pixel.
-    n_coarse = n_samples_for(int(W / f), int(H / f))
+    n_coarse = n_samples_for(int(W / f), int(H / f), COARSE_SPACING_PX)
     J = np.asarray(grid_fitness(model, camera, span, coarse, jnp.asarray(k_grid), n_coarse))
     best = int(np.argmax(J))
     # Rivals must differ by more than ~3 reduced pixels at mid-span.
@@ -514,6 +562,7 @@ def fit_refine(
             k_per_px,
             jnp.asarray(sigma_map_px, jnp.float64),
             n_pts,
+            tol=BFGS_TOL_PX,
         )
         iters.append(int(out.steps))
         codes.append(_result_name(out.result))
@@ -541,15 +590,17 @@ def fit_refine(
             rival = float(alt.fitness) / max(float(out.fitness), 1e-12)
     timings["coarse_refine"] = time.perf_counter() - tick - sum(timings.values())
 
-    # 4. full-resolution band, two scales.
+    # 4. full-resolution band: BFGS on the 2 px map. The 1.2 px map for the
+    # stations covers the same tiles, so it is built meanwhile in a thread
+    # (OpenCV and XLA both release the GIL).
     seed_span = eqx.tree_at(lambda s: s.ends_px, span, out.ends_px)
     seed_curve = np.asarray(span_curve(model, camera, seed_span, out.k, n))
     band = 2.0 * f + 10.0
     keys = ev.tiles_near_points(seed_curve, band, (H, W))
     ny, nx = -(-H // ev.TILE_PX), -(-W // ev.TILE_PX)
     min_slots = 4 * (nx + ny)
-    fine = None
-    for s_px in FINE_SIGMAS_PX:
+
+    def band_map(s_px):
         t0 = time.perf_counter()
         tm = ev.build_tiled_map(
             gray,
@@ -558,25 +609,25 @@ def fit_refine(
             ev.ridge_margin_px(s_px),
             min_slots=min_slots,
         )
-        fine = tiled_maps(tm)
-        timings[f"fine_evidence_{s_px:g}px"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        out = run(fine, seed_span, out.k, n, s_px)
-        seed_span = eqx.tree_at(lambda s: s.ends_px, span, out.ends_px)
-        timings[f"fine_refine_{s_px:g}px"] = time.perf_counter() - t0
+        return tm, time.perf_counter() - t0
 
-    # 5. wire points on the finest map, then the least-squares polish
-    # (twice: the second pass drops stations beyond 3 robust sigmas).
-    t0 = time.perf_counter()
-    tm = ev.build_tiled_map(
-        gray,
-        keys,
-        partial(ev.ridge_response, sigma_px=STATION_SIGMA_PX),
-        ev.ridge_margin_px(STATION_SIGMA_PX),
-        min_slots=min_slots,
-    )
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        station_job = pool.submit(band_map, STATION_SIGMA_PX)
+        n_fine = n_samples_for(W, H, FINE_SPACING_PX)
+        for s_px in FINE_SIGMAS_PX:
+            tm, timings[f"fine_evidence_{s_px:g}px"] = band_map(s_px)
+            t0 = time.perf_counter()
+            out = run(tiled_maps(tm), seed_span, out.k, n_fine, s_px)
+            seed_span = eqx.tree_at(lambda s: s.ends_px, span, out.ends_px)
+            timings[f"fine_refine_{s_px:g}px"] = time.perf_counter() - t0
+
+        # 5. wire points on the finest map, then the least-squares polish
+        # (twice: the second pass drops stations beyond 3 robust sigmas).
+        t0 = time.perf_counter()
+        tm, spent = station_job.result()
     fine = tiled_maps(tm)
-    timings[f"fine_evidence_{STATION_SIGMA_PX:g}px"] = time.perf_counter() - t0
+    timings[f"fine_evidence_{STATION_SIGMA_PX:g}px (waited)"] = time.perf_counter() - t0
+    timings[f"fine_evidence_{STATION_SIGMA_PX:g}px (thread)"] = spent
     t0 = time.perf_counter()
     k_fit, ends_fit = out.k, out.ends_px
     curve = np.asarray(span_curve(model, camera, seed_span, k_fit, n))
