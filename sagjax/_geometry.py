@@ -97,19 +97,35 @@ def _catenary_ratio_and_slope(k, q):
     return jax.vmap(jax.value_and_grad(lambda kk: sag_ratio("catenary", q, kk)))(k)
 
 
+@jax.jit
+def _catenary_k_newton(ratio, q):
+    """Newton on sag_ratio(k) = ratio from k = 8 ratio (the parabola's), all
+    ratios at once, until every step is < 1e-13 (at most 30 steps): one XLA
+    call instead of a host round trip per step."""
+
+    def step_of(k):
+        val, der = _catenary_ratio_and_slope(k, q)
+        return (val - ratio) / jnp.maximum(der, 1e-12)
+
+    def body(state):
+        i, k, _ = state
+        step = step_of(k)
+        return i + 1, jnp.maximum(k - step, 0.0), jnp.max(jnp.abs(step))
+
+    def cond(state):
+        i, _, last = state
+        return (i < 30) & (last >= 1e-13)
+
+    _, k, _ = jax.lax.while_loop(cond, body, (0, 8.0 * ratio, jnp.asarray(jnp.inf, ratio.dtype)))
+    return k
+
+
 def k_from_sag_ratio(model: Model, ratio: np.ndarray, q: float) -> np.ndarray:
-    """Invert `sag_ratio` for a grid of ratios (NumPy; monotonic, Newton)."""
+    """Invert `sag_ratio` for a grid of ratios (monotonic, Newton)."""
     ratio = np.asarray(ratio, dtype=np.float64)
     if model == "parabola":
         return 8.0 * ratio
-    k = 8.0 * ratio
-    for _ in range(30):
-        val, der = _catenary_ratio_and_slope(jnp.asarray(k), q)
-        step = (np.asarray(val) - ratio) / np.maximum(np.asarray(der), 1e-12)
-        k = np.maximum(k - step, 0.0)
-        if np.max(np.abs(step)) < 1e-13:
-            break
-    return k
+    return np.asarray(_catenary_k_newton(jnp.asarray(ratio), q), np.float64)
 
 
 # ----------------------------------------------------------------------------
