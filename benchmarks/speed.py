@@ -10,6 +10,8 @@ JIT unless stated):
 2. `sagjax.measure(record_path)` (refine, catenary, uncertainty none) after
    two warm-up calls, median of 5, with the split of `diagnostics["timings_s"]`
    and the ratio to the decode (issue target <= 2x).
+   The target's ratio is taken from pairs: 15 rounds of (decode, measure),
+   median of the per-pair ratios with its quartiles (`time_paired`).
 3. The same for `method="paper"`, with its `timings_s` split (evidence,
    search). As a cross-check (and as the split, should the diagnostics carry
    none) the evidence part is also timed by wrapping
@@ -191,6 +193,36 @@ def time_measure(path: Path, n: int, warmup: int, **kw) -> dict:
         out["mcmc"] = {k: d[k] for k in ("n_walkers", "n_steps", "burn_in", "acceptance_fraction",
                                          "autocorr_time_max", "chain_over_tau")}  # fmt: skip
     return out
+
+
+def time_paired(path: Path, n: int, warmup: int) -> dict:
+    """The issue's ratio, measured in pairs: each of `n` rounds decodes the JPEG
+    and then measures the record (refine, uncertainty none), so both halves of
+    a pair see the same machine state. On a shared VM the decode alone moves by
+    10-20 % between runs; the median of the per-pair ratios is steadier than a
+    ratio of two medians taken minutes apart."""
+    jpg = path.with_suffix(".jpg")
+    for _ in range(warmup):
+        sagjax.measure(path, method="refine", uncertainty="none")
+    dec, tot = [], []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        cv2.imread(str(jpg), cv2.IMREAD_GRAYSCALE)
+        dec.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        sagjax.measure(path, method="refine", uncertainty="none")
+        tot.append(time.perf_counter() - t0)
+    ratios = sorted(t / d for t, d in zip(tot, dec, strict=True))
+    q = lambda p: float(np.quantile(ratios, p))  # noqa: E731
+    return {
+        "n": n,
+        "decode_median_s": med(dec),
+        "refine_median_s": med(tot),
+        "ratio_median": med(ratios),
+        "ratio_p25": q(0.25),
+        "ratio_p75": q(0.75),
+        "ratios": ratios,
+    }
 
 
 class CompileCounter:
@@ -388,6 +420,13 @@ def markdown(res: dict) -> str:
             f"| {label} | {r['median_s']:.3f} | {r['median_s'] / dec:.2f} | {r['status']} | "
             f"{_f(r['sag_m'], '.4f')} |"
         )
+    pr = res["paired"]
+    L.append(
+        f"\nPaired (the target's measurement): {pr['n']} rounds of decode then refine, "
+        f"median per-pair ratio **{pr['ratio_median']:.2f} x** (quartiles "
+        f"{pr['ratio_p25']:.2f}-{pr['ratio_p75']:.2f}); medians in those rounds: decode "
+        f"{pr['decode_median_s']:.3f} s, refine {pr['refine_median_s']:.3f} s."
+    )
     L.append("\n## Time split (medians, s)\n")
     for key in ("refine", "paper"):
         sp = res[key]["split_median_s"]
@@ -446,9 +485,11 @@ def markdown(res: dict) -> str:
 def targets(res: dict) -> list[dict]:
     dec = res["decode"]["median_s"]
     rss = [r.get("maxrss_mb") for k, r in res["rss"].items() if k != "import + read only"]
-    x = res["refine"]["median_s"] / dec
+    x = res["paired"]["ratio_median"]
     return [
-        {"target": "refine end to end <= 2 x decode", "value": f"{x:.2f} x", "pass": x <= DECODE_TARGET_X},
+        {"target": "refine end to end <= 2 x decode (paired median)",
+         "value": f"{x:.2f} x (quartiles {res['paired']['ratio_p25']:.2f}-{res['paired']['ratio_p75']:.2f})",
+         "pass": x <= DECODE_TARGET_X},
         {"target": "mcmc (defaults) <= 10 s", "value": f"{res['mcmc']['median_s']:.2f} s",
          "pass": res["mcmc"]["median_s"] <= MCMC_TARGET_S},
         {"target": "peak RSS < 1 GB (refine, paper)",
@@ -479,6 +520,7 @@ def main(argv=None) -> int:
         steps = [
             ("decode", lambda: time_decode(Path(rec).with_suffix(".jpg"), 5)),
             ("refine", lambda: time_measure(rec, n, warm, method="refine", uncertainty="none")),
+            ("paired", lambda: time_paired(rec, 3 if args.quick else 15, warm)),
             ("paper", lambda: time_measure(rec, n, warm, method="paper", uncertainty="none")),
             ("recompile", lambda: {m: recompiles(counter, rec, rec2, m) for m in ("refine", "paper")}),
             ("linear", lambda: time_measure(rec, max(1, n - 2), 1, uncertainty="linear")),
