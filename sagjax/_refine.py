@@ -3,8 +3,8 @@ continuously with optimistix (METHOD.md section 5).
 
 Data flow (coarse to fine):
 
-1. A reduced copy of the photo (at most 2000 px across; the factor is 1, 2, 4
-   or 8, done by exact 2 x 2 averaging) and its ridge map.
+1. A reduced copy of the photo (at most 2000 px across, by an integer factor:
+   exact block means) and its ridge map.
 2. A grid over the sag/span ratio with the clicked ends fixed: the best
    candidate, and any rival local maximum that fits nearly as well (a rival
    is refined too and kept only if it converges to a different curve).
@@ -51,7 +51,7 @@ from ._geometry import image_curve_px, k_from_sag_ratio, span_summary
 FINE_SIGMAS_PX = (2.0,)  # smoothed-fitness BFGS at full resolution
 STATION_SIGMA_PX = 1.2  # ridge map for the wire points and the final polish
 COARSE_SIGMA_PX = 1.0  # on the reduced image
-COARSE_TARGET_PX = 2000  # reduced image's longer side: faint wires survive a 2-4x reduction
+COARSE_TARGET_PX = 2000  # reduced image's longer side: faint wires survive a 2-3x reduction
 # Step 1e-3 moves mid-span by < 1 reduced pixel for any curve that fits the
 # reduced image; the coarse refinement then goes continuous.
 GRID_RATIO = np.linspace(0.0, 0.3, 301)
@@ -454,33 +454,38 @@ class RefineFit:
 
 
 def coarse_factor(width_px: int, height_px: int) -> int:
-    """Reduction of the coarse image: 1, 2 or a power of two, the smallest that
-    brings the longer side to <= COARSE_TARGET_PX (rounded up to a power of two
-    above 2, so that it is done by repeated exact 2 x 2 averaging, OpenCV's fast
-    path: a 3x INTER_AREA resize of a 25 MP photo costs half a JPEG decode)."""
-    f = max(1, int(math.ceil(max(width_px, height_px) / COARSE_TARGET_PX)))
-    return f if f <= 2 else 1 << int(math.ceil(math.log2(f)))
+    """Reduction of the coarse image: the smallest integer that brings the
+    longer side to <= COARSE_TARGET_PX (3 for a 25 MP or a 12 MP phone photo)."""
+    return max(1, int(math.ceil(max(width_px, height_px) / COARSE_TARGET_PX)))
 
 
 def _reduce(gray: np.ndarray) -> tuple[np.ndarray, float]:
-    """The coarse image (float32) and its factor: pixel i covers full pixels
-    [i f, (i + 1) f), i.e. centre (i + 0.5) f - 0.5, as `Maps.sample` assumes."""
+    """The coarse image (float32) and its factor f: the f x f block means, pixel
+    i covering full pixels [i f, (i + 1) f), i.e. centre (i + 0.5) f - 0.5, as
+    `Maps.sample` assumes.
+
+    The photo is first cropped to a multiple of f (the floor(W / f) pixels kept
+    either way): only then is OpenCV's INTER_AREA an exact block mean on its
+    fast integer-scale path. Uncropped, an odd width makes the scale slightly
+    non-integer, so the grid drifts by up to a pixel across the image and the
+    resize is 2-25x slower. A power-of-two f is done by repeated 2 x 2
+    halvings, the fastest path; a uint8 photo stays uint8 (a quarter of the
+    memory traffic) except in the last halving, done in float32, so the small
+    copy carries at most the roundings of the halvings before it (other f:
+    one rounding, <= 0.5 gray).
+    """
     H, W = gray.shape
     f = coarse_factor(W, H)
-    small = gray
-    # 2 x 2 area averages. A uint8 photo stays uint8 (a quarter of the memory
-    # traffic) except in the last halving, done in float32 so that the small
-    # copy carries no rounding of its own (0.29 gray rms, as large as a
-    # 4x-averaged photo's noise). Each halving first drops an odd last row or
-    # column: OpenCV's exact 2x path needs even sizes (an odd width is 25x
-    # slower), and floor(W / f) pixels is the size either way.
-    halvings = int(math.log2(f))
-    for i in range(halvings):
-        h, w = small.shape
-        small = small[: h - h % 2, : w - w % 2]
-        if i == halvings - 1:
-            small = small.astype(np.float32)
-        small = cv2.resize(small, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    small = gray[: H // f * f, : W // f * f]
+    if f & (f - 1) == 0:
+        halvings = int(math.log2(f))
+        for i in range(halvings):
+            h, w = small.shape
+            if i == halvings - 1:
+                small = small.astype(np.float32)
+            small = cv2.resize(small, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    else:
+        small = cv2.resize(small, (W // f, H // f), interpolation=cv2.INTER_AREA)
     return np.asarray(small, np.float32), float(f)
 
 

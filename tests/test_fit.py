@@ -166,18 +166,21 @@ def test_clutter_edge_does_not_capture_ridge_but_captures_paper_filter():
     assert int(np.argmax(G)) in (79, 80)
 
 
-@pytest.mark.parametrize("shape", [(4426, 5686), (3001, 4003), (1500, 2000), (1201, 1601)])
+@pytest.mark.parametrize("shape", [(4426, 5686), (3024, 4032), (3001, 4003), (1500, 2000), (1201, 1601)])
 def test_coarse_reduction_is_an_area_mean(shape):
-    """The coarse image is the f x f block mean of the photo (f from the size:
-    1, 2 or a power of two), odd sizes included; one rounding at most."""
+    """The coarse image is the f x f block mean of the photo (f the smallest
+    integer that brings it to <= COARSE_TARGET_PX), odd sizes included; the
+    uint8 roundings bounded."""
     H, W = shape
     f = RF.coarse_factor(W, H)
-    assert f in (1, 2, 4, 8) and max(H, W) / f <= RF.COARSE_TARGET_PX
-    assert f == 1 or max(H, W) / (f // 2) > RF.COARSE_TARGET_PX  # the smallest such factor
+    assert max(H, W) / f <= RF.COARSE_TARGET_PX and (f == 1 or max(H, W) / (f - 1) > RF.COARSE_TARGET_PX)
     gray = np.random.default_rng(0).integers(0, 256, (H, W), dtype=np.uint8)
     small, f_out = RF._reduce(gray)
     assert f_out == f and small.dtype == np.float32
     assert small.shape == (H // f, W // f)
     ref = gray[: H // f * f, : W // f * f].reshape(H // f, f, W // f, f).mean(axis=(1, 3))
-    # uint8 halvings before the last round to integers: <= 0.5 per halving.
-    np.testing.assert_allclose(small, ref, atol=0.5 * max(np.log2(f) - 1, 0) + 1e-3)
+    if f & (f - 1) == 0:  # halvings: the last in float32, each earlier one rounds by <= 0.5
+        tol = 0.5 * max(np.log2(f) - 1, 0)
+    else:  # one uint8 area resize
+        tol = 0.5
+    np.testing.assert_allclose(small, ref, atol=tol + 1e-3)
