@@ -115,13 +115,21 @@ def ridge_response(gray: np.ndarray, sigma_px: float) -> np.ndarray:
     Iy = cv2.sepFilter2D(img, cv2.CV_32F, g, g1, borderType=b)
     # max(lambda_max, -lambda_min) = disc + |trace / 2|, with
     # disc = sqrt(((Ixx - Iyy) / 2)^2 + Ixy^2). OpenCV's element-wise ops are
-    # multithreaded and avoid NumPy's temporaries on multi-megapixel crops.
+    # multithreaded; writing each result over an input it no longer needs
+    # (dst=) keeps the working set at the five derivative images: on a
+    # multi-megapixel image every fresh temporary costs page faults.
     s = float(sigma_px)
-    disc = cv2.magnitude(cv2.subtract(Ixx, Iyy) * np.float32(0.5), Ixy)
-    half_tr = cv2.absdiff(cv2.add(Ixx, Iyy) * np.float32(0.5), 0.0)
-    grad = cv2.magnitude(Ix, Iy)
-    r = cv2.addWeighted(cv2.add(disc, half_tr), s * s, grad, -_EDGE_WEIGHT * s, 0.0)
-    return cv2.max(r, 0.0)
+    half = np.float32(0.5)
+    diff = cv2.subtract(Ixx, Iyy)
+    diff *= half
+    disc = cv2.magnitude(diff, Ixy, diff)
+    half_tr = cv2.add(Ixx, Iyy, dst=Ixx)
+    half_tr *= half
+    half_tr = cv2.absdiff(half_tr, 0.0, dst=half_tr)
+    grad = cv2.magnitude(Ix, Iy, Ix)
+    strength = cv2.add(disc, half_tr, dst=disc)
+    r = cv2.addWeighted(strength, s * s, grad, -_EDGE_WEIGHT * s, 0.0, dst=strength)
+    return cv2.max(r, 0.0, dst=r)
 
 
 # ----------------------------------------------------------------------------
