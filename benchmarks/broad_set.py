@@ -916,7 +916,7 @@ def refusal_honesty(rows: list[dict]) -> str:
 def markdown(rows, s_ref, s_pap, verdict_table, args, wall_s, library=None) -> str:
     n = len(rows)
     text = [
-        f"Scenes: `synth.broad_set({n}, seed={args.seed})`, scene i rendered with seed "
+        f"Scenes: `synth.broad_set({n}, seed={args.seed}{_size_kw(args)})`, scene i rendered with seed "
         f"{RENDER_SEED_STRIDE} x {args.seed} + i; exact inputs (record as rendered), photo decoded "
         "from the rendered JPEG. refine = `measure(method='refine')` (catenary, uncertainty 'none'); "
         "paper = `measure(method='paper')` (parabola, published grid search). Curve RMS = RMS "
@@ -975,7 +975,8 @@ def markdown(rows, s_ref, s_pap, verdict_table, args, wall_s, library=None) -> s
         "native-pixel zooms (raw | overlay) on the true wire and on the fitted curve at the "
         "largest deviation.",
         "",
-        failure_list(rows, args.seed, library),
+        # Visual notes are keyed by (set seed, scene) of the default sizes.
+        failure_list(rows, args.seed if _image_size(args) is None else None, library),
         "",
     ]
     return "\n".join(text)
@@ -1023,8 +1024,31 @@ def library_fingerprint() -> dict:
     return {"sagjax_sources_sha256": h.hexdigest()[:16], "sagjax_path": str(root)}
 
 
-def rerun_command(seed: int) -> str:
-    return "python benchmarks/broad_set.py" + (f" --seed {seed}" if seed else "")
+def rerun_command(seed: int, image_size: str | None = None) -> str:
+    return (
+        "python benchmarks/broad_set.py"
+        + (f" --seed {seed}" if seed else "")
+        + (f" --image-size {image_size}" if image_size else "")
+    )
+
+
+def _image_size(args) -> tuple[int, int] | None:
+    """(W, H) from `--image-size WxH`, or None for the set's own phone sizes."""
+    text = getattr(args, "image_size", None)
+    if not text:
+        return None
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise SystemExit(
+            f"--image-size wants WxH in pixels, e.g. 4032x3024; got {text!r}"
+        ) from None
+    return w, h
+
+
+def _size_kw(args) -> str:
+    size = _image_size(args)
+    return f", image_size={size}" if size else ""
 
 
 def report_only() -> int:
@@ -1046,7 +1070,7 @@ def report_only() -> int:
     head = (
         f"# {NAME}\n\nMeasured {m['date_utc']} on {m['cpu']} ({m['cores']} cores, "
         f"{m['memory_gb']} GB), JAX {m['jax']} ({m['jax_backend']}), OpenCV {m['opencv']}, "
-        f"load {m['load_avg_1min']:.2f}.\nRerun: `{rerun_command(data['args'].get('seed', 0))}`\n\n"
+        f"load {m['load_avg_1min']:.2f}.\nRerun: `{rerun_command(data['args'].get('seed', 0), data['args'].get('image_size'))}`\n\n"
     )
     (RESULTS / f"{NAME}.md").write_text(head + md)
     print(f"rewrote {RESULTS / f'{NAME}.md'} from the stored run")
@@ -1059,6 +1083,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="n = 12, smoke test")
     ap.add_argument(
+        "--image-size",
+        default=None,
+        help="WxH: render every scene at this photo size (e.g. 4032x3024, a 12 MP phone); "
+        "everything else as the set draws it. Results go to broad_set[_seedN]_WxH.*",
+    )
+    ap.add_argument(
         "--only",
         default="",
         help="comma-separated scene indices of the set: rerun just those (prints, writes their "
@@ -1070,16 +1100,18 @@ def main(argv=None) -> int:
         help="rewrite results/broad_set.md from results/broad_set.json (no measuring)",
     )
     args = ap.parse_args(argv)
-    global NAME, FAIL_DIR  # another seed gets its own result files and pictures
-    if args.seed != 0:
-        NAME = f"broad_set_seed{args.seed}"
+    global NAME, FAIL_DIR  # another seed or size gets its own result files and pictures
+    size = _image_size(args)
+    if args.seed != 0 or size:
+        NAME = "broad_set" + (f"_seed{args.seed}" if args.seed else "")
+        NAME += f"_{size[0]}x{size[1]}" if size else ""
         FAIL_DIR = RESULTS / f"{NAME}_failures"
     if args.report_only:
         return report_only()
     if args.quick:
         args.n = 12
     if args.only:
-        specs = synth.broad_set(args.n, seed=args.seed)
+        specs = synth.broad_set(args.n, seed=args.seed, image_size=size)
         for i in (int(x) for x in args.only.split(",")):
             row = run_scene(i, specs[i], args.seed)
             print(i, row["refine"]["status"], row["refine"]["curve_rms_px"], row.get("diagnosis"))
@@ -1089,7 +1121,7 @@ def main(argv=None) -> int:
         old.unlink()
     t0 = time.perf_counter()
     fingerprint = library_fingerprint()
-    specs = synth.broad_set(args.n, seed=args.seed)
+    specs = synth.broad_set(args.n, seed=args.seed, image_size=size)
     rows = []
     for i, spec in enumerate(specs):
         ts = time.perf_counter()
@@ -1116,7 +1148,12 @@ def main(argv=None) -> int:
     )
     md = markdown(rows, s_ref, s_pap, table, args, wall, fingerprint)
     data = {
-        "args": {"n": args.n, "seed": args.seed, "quick": args.quick},
+        "args": {
+            "n": args.n,
+            "seed": args.seed,
+            "quick": args.quick,
+            "image_size": args.image_size,
+        },
         "render_seed": f"{RENDER_SEED_STRIDE} * seed + index",
         "library": fingerprint,
         "thresholds": {
@@ -1136,7 +1173,7 @@ def main(argv=None) -> int:
         NAME,
         data,
         md,
-        rerun=rerun_command(args.seed),
+        rerun=rerun_command(args.seed, args.image_size),
     )
     print(table)
     print(f"wrote {pj} and {pm}")

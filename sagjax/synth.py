@@ -1804,8 +1804,14 @@ _DIFFICULTY: dict[str, dict[str, Any]] = {
 }
 
 
-def _random_intrinsics(rng: np.random.Generator, p_dist: float) -> dict[str, Any]:
+def _random_intrinsics(
+    rng: np.random.Generator, p_dist: float, image_size: tuple[int, int] | None = None
+) -> dict[str, Any]:
     W, H = _PHONE_SIZES[int(rng.integers(len(_PHONE_SIZES)))]
+    if image_size is not None:
+        # The draw above still happens, so every other property of the scene
+        # is the one the default set has.
+        W, H = (int(v) for v in image_size)
     hfov = math.radians(rng.uniform(55.0, 75.0))
     fx = (W / 2) / math.tan(hfov / 2)
     cam = {
@@ -1881,7 +1887,12 @@ def _count(rng: np.random.Generator, lo_hi: tuple[int, int]) -> int:
     return int(rng.integers(lo_hi[0], lo_hi[1] + 1))
 
 
-def random_scene_spec(rng: np.random.Generator, *, difficulty: str = "broad") -> SceneSpec:
+def random_scene_spec(
+    rng: np.random.Generator,
+    *,
+    difficulty: str = "broad",
+    image_size: tuple[int, int] | None = None,
+) -> SceneSpec:
     """A random, solvable scene: both ends inside the frame with margin, the
     whole wire in view (perhaps partly occluded), and enough "ink"
     (contrast x projected width) to be findable in principle.
@@ -1890,12 +1901,14 @@ def random_scene_spec(rng: np.random.Generator, *, difficulty: str = "broad") ->
     oblique views, cameras slightly pitched up and rolled (the record states
     it), phone sizes 1600x1200-4000x3000, some with lens distortion, faint
     sub-pixel wires and clutter. `difficulty`: "easy", "broad" or "hard".
+    `image_size` (W, H) fixes the photo size (field of view and everything
+    else as drawn), e.g. (4032, 3024) for a 12 MP phone.
     """
     if difficulty not in _DIFFICULTY:
         raise ValueError(f"difficulty must be one of {sorted(_DIFFICULTY)}, got {difficulty!r}.")
     p = _DIFFICULTY[difficulty]
     for _ in range(200):
-        camera = _random_intrinsics(rng, p["p_dist"])
+        camera = _random_intrinsics(rng, p["p_dist"], image_size)
         lab = rng.random() < p["p_lab"]
         hfov = 2 * math.degrees(math.atan(camera["width"] / 2 / camera["fx"]))
         vfov = 2 * math.degrees(math.atan(camera["height"] / 2 / camera["fy"]))
@@ -2004,8 +2017,17 @@ def random_scene_spec(rng: np.random.Generator, *, difficulty: str = "broad") ->
     raise RuntimeError("random_scene_spec: no solvable scene in 200 draws (this is a bug).")
 
 
-def broad_set(n: int, seed: int = 0, *, difficulty: str = "broad") -> list[SceneSpec]:
+def broad_set(
+    n: int,
+    seed: int = 0,
+    *,
+    difficulty: str = "broad",
+    image_size: tuple[int, int] | None = None,
+) -> list[SceneSpec]:
     """`n` random specs; spec i depends only on (seed, i), so a prefix of a
-    longer set is the shorter set."""
+    longer set is the shorter set. `image_size`: see `random_scene_spec`."""
     children = np.random.SeedSequence(int(seed)).spawn(int(n))
-    return [random_scene_spec(np.random.default_rng(c), difficulty=difficulty) for c in children]
+    return [
+        random_scene_spec(np.random.default_rng(c), difficulty=difficulty, image_size=image_size)
+        for c in children
+    ]
