@@ -829,7 +829,7 @@ def breakdown_table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
-def failure_list(rows: list[dict], seed: int, library: dict | None = None) -> str:
+def failure_list(rows: list[dict], seed: int | None, library: dict | None = None) -> str:
     fails = [r for r in rows if r.get("failure")]
     if not fails:
         return "No failures."

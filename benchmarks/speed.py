@@ -483,7 +483,6 @@ def markdown(res: dict) -> str:
 
 
 def targets(res: dict) -> list[dict]:
-    dec = res["decode"]["median_s"]
     rss = [r.get("maxrss_mb") for k, r in res["rss"].items() if k != "import + read only"]
     x = res["paired"]["ratio_median"]
     return [

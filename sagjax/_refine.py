@@ -163,6 +163,9 @@ def span_curve(model: str, camera: Camera, span: Span, k, n: int):
     )
 
 
+GRID_BATCH = 64  # curves per lax.map batch in the grid
+
+
 @partial(jax.jit, static_argnames=("model", "n"))
 def grid_fitness(model: str, camera: Camera, span: Span, maps: Maps, k_values, n: int):
     """Fitness of each k with the ends as given (vectorised over k in batches:
@@ -173,9 +176,6 @@ def grid_fitness(model: str, camera: Camera, span: Span, maps: Maps, k_values, n
         k_values,
         batch_size=GRID_BATCH,
     )
-
-
-GRID_BATCH = 64
 
 
 # ----------------------------------------------------------------------------
@@ -191,7 +191,7 @@ class RefineOut(eqx.Module):
     result: optx.RESULTS
 
 
-@partial(jax.jit, static_argnames=("model", "n", "max_steps", "tol"))
+@partial(jax.jit, static_argnames=("model", "n", "max_steps"))
 def refine(
     model: str,
     camera: Camera,
@@ -204,7 +204,6 @@ def refine(
     sigma_px,
     n: int,
     max_steps: int = 64,
-    tol: float = 1e-4,
 ):
     """BFGS over (k, end offsets) from the seed `span.ends_px`, k0.
 
@@ -241,9 +240,9 @@ def refine(
         _, off = unpack(u)
         return norm * (-scale * fitness_of(u) + 0.5 * jnp.sum((off / click_sigma_px) ** 2))
 
-    # Parameters are in ~pixel units, so `tol` is ~ a step in px (each BFGS
-    # step costs about a millisecond of XLA overhead, whatever the sample count).
-    solver = optx.BFGS(rtol=tol, atol=tol)
+    # Parameters are in ~pixel units, so the tolerance is ~ a step in px (each
+    # BFGS step costs about a millisecond of XLA overhead, whatever the sample count).
+    solver = optx.BFGS(rtol=BFGS_TOL_PX, atol=BFGS_TOL_PX)
     sol = optx.minimise(loss, solver, u0, max_steps=max_steps, throw=False)
     J1 = fitness_of(sol.value)
     # Never return something worse than the seed.
@@ -567,7 +566,6 @@ def fit_refine(
             k_per_px,
             jnp.asarray(sigma_map_px, jnp.float64),
             n_pts,
-            tol=BFGS_TOL_PX,
         )
         iters.append(int(out.steps))
         codes.append(_result_name(out.result))

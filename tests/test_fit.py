@@ -166,14 +166,18 @@ def test_clutter_edge_does_not_capture_ridge_but_captures_paper_filter():
     assert int(np.argmax(G)) in (79, 80)
 
 
-@pytest.mark.parametrize("shape", [(4426, 5686), (3024, 4032), (3001, 4003), (1500, 2000), (1201, 1601)])
+@pytest.mark.parametrize(
+    "shape", [(4426, 5686), (3024, 4032), (3001, 4003), (1500, 2000), (1201, 1601)]
+)
 def test_coarse_reduction_is_an_area_mean(shape):
     """The coarse image is the f x f block mean of the photo (f the smallest
     integer that brings it to <= COARSE_TARGET_PX), odd sizes included; the
     uint8 roundings bounded."""
     H, W = shape
     f = RF.coarse_factor(W, H)
-    assert max(H, W) / f <= RF.COARSE_TARGET_PX and (f == 1 or max(H, W) / (f - 1) > RF.COARSE_TARGET_PX)
+    assert max(H, W) / f <= RF.COARSE_TARGET_PX and (
+        f == 1 or max(H, W) / (f - 1) > RF.COARSE_TARGET_PX
+    )
     gray = np.random.default_rng(0).integers(0, 256, (H, W), dtype=np.uint8)
     small, f_out = RF._reduce(gray)
     assert f_out == f and small.dtype == np.float32
