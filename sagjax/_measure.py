@@ -19,7 +19,7 @@ from . import _result as R
 from ._camera import camera_from_dict
 from ._imageio import ImageError, orient_camera, read_gray
 from ._paper import fit_paper
-from ._record import Record, RecordError, load_record, record_from_dict
+from ._record import Record, RecordError, check_geometry, load_record, record_from_dict
 from ._refine import fit_refine
 
 METHODS = ("refine", "paper")
@@ -138,6 +138,7 @@ def measure(
     t0 = time.perf_counter()
     rec, gray, cam_dict = prepare(record, image)
     t_read = time.perf_counter() - t0
+    rec = check_geometry(rec, cam_dict)  # implied span etc.: needs the camera in the photo's grid
     with jax.enable_x64(True):
         camera = camera_from_dict(cam_dict)
         if method == "paper":
@@ -160,7 +161,12 @@ def measure(
     diag.setdefault("timings_s", {})["read"] = t_read
     diag["timings_s"]["total"] = time.perf_counter() - t0
     diag["image_size_px"] = [int(gray.shape[1]), int(gray.shape[0])]
-    return _replace(res, diagnostics=diag, record=str(rec.source) if rec.source else rec.name)
+    return _replace(
+        res,
+        diagnostics=diag,
+        record=str(rec.source) if rec.source else rec.name,
+        warnings=rec.warnings,
+    )
 
 
 def _replace(m: R.Measurement, **kw) -> R.Measurement:
@@ -330,11 +336,21 @@ def measure_many(paths, **kw):
     """Measure several records; a failing record yields an error result, not an exception."""
     out = []
     for p in paths:
+        rec = None
         try:
-            out.append(measure(p, **kw))
+            rec = _as_record(p)  # first, so that a later failure still reports its warnings
+            out.append(measure(rec, **kw))
         except (RecordError, ImageError, MeasureError, ValueError) as e:
+            warnings = getattr(e, "warnings", None) or (rec.warnings if rec else ())
             out.append(
-                R.error_result(str(e), kw.get("method", "refine"), kw.get("model") or "", str(p))
+                R.error_result(
+                    str(e),
+                    kw.get("method", "refine"),
+                    kw.get("model"),
+                    str(p),
+                    warnings=warnings,
+                    name=rec.name if rec else None,
+                )
             )
     return out
 

@@ -42,6 +42,9 @@ class Measurement:
     budget: list[dict[str, Any]] | None = None
     uncertainty: dict[str, Any] | None = None
     record: str | None = None
+    # Unknown record fields and unusual inputs (see `sagjax._record.LIMITS`),
+    # one line each: the measurement ran, but a person should look.
+    warnings: tuple[str, ...] = ()
     # The estimator's full internal state (maps, stations) for plots and the
     # uncertainty code; not part of the JSON output.
     fit: Any = field(default=None, repr=False, compare=False)
@@ -83,18 +86,47 @@ def _jsonable(x):
     return x
 
 
-def error_result(message: str, method: str = "", model: str = "", record: str | None = None):
-    """The result object for a record that could not be processed."""
+def default_model(method: str | None) -> str:
+    """The curve model a method uses when none is asked for."""
+    return "parabola" if method == "paper" else "catenary"
+
+
+def _without_prefix(message: str, labels) -> str:
+    """`message` less a leading "<record path or name>: " (an error line or
+    JSON object names the record already)."""
+    for label in labels:
+        if label and message.startswith(f"{label}: "):
+            return message[len(label) + 2 :]
+    return message
+
+
+def error_result(
+    message: str,
+    method: str | None = "refine",
+    model: str | None = None,
+    record: str | None = None,
+    warnings: tuple[str, ...] = (),
+    name: str | None = None,
+) -> Measurement:
+    """The result object for a record that could not be processed.
+
+    `model` defaults to the method's (catenary for refine, parabola for
+    paper), so the JSON says what would have been fitted; a leading
+    "<record>: " or "<name>: " is dropped from `message` since the result
+    names its record.
+    """
+    method = method or "refine"
     nan2 = np.full((2, 2), np.nan)
     return Measurement(
         status=ERROR,
-        message=message,
+        message=_without_prefix(str(message), (record, name)),
         method=method,
-        model=model,
+        model=model or default_model(method),
         sag_m=None,
         ends_px=nan2,
         ends_px_clicked=nan2,
         curve_px=np.zeros((0, 2)),
         fitness=float("nan"),
         record=record,
+        warnings=tuple(warnings),
     )

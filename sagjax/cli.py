@@ -84,16 +84,19 @@ def _cmd_measure(args) -> int:
     from . import _result as R
     from ._imageio import ImageError
     from ._measure import MeasureError, measure
-    from ._record import RecordError
+    from ._record import RecordError, load_record
 
     if not args.no_cache:
         enable_compilation_cache()
     failed = False
     for path in args.records:
+        label = str(Path(path))  # as the record's own messages name it
+        rec = m = None
         inputs: set[Path] = {Path(path).resolve()}
         try:
+            rec = load_record(path)
             m = measure(
-                path,
+                rec,
                 method=args.method,
                 model=args.model,
                 uncertainty=args.uncertainty,
@@ -101,10 +104,8 @@ def _cmd_measure(args) -> int:
             )
             d = m.to_dict()
             if args.plot:
-                from ._record import load_record
-
-                rec = load_record(path)
-                inputs.add(rec.image_path.resolve())
+                if rec.image_path is not None:
+                    inputs.add(rec.image_path.resolve())
                 out = _plot_path(args.plot, str(path), len(args.records))
                 if out.resolve() in inputs:
                     raise MeasureError(
@@ -128,13 +129,43 @@ def _cmd_measure(args) -> int:
                         fn(m, p)
                         d[f"plot_{tag}"] = str(p)
         except (RecordError, ImageError, MeasureError, ValueError, OSError) as e:
-            d = R.error_result(str(e), args.method, args.model or "", str(path)).to_dict()
+            d = _error_dict(R, str(e), args, label, rec, m, e)
+        except Exception as e:  # one bad record must not end the others
+            d = _error_dict(
+                R,
+                f"internal error ({type(e).__name__}: {e}); this is a bug in sagjax, please "
+                "report it with this record",
+                args,
+                label,
+                rec,
+                m,
+                e,
+            )
         failed |= d["status"] != "ok"
+        for w in d.get("warnings") or ():
+            print(f"{d.get('record') or label}: warning: {w}", file=sys.stderr, flush=True)
         if args.json:
             print(json.dumps(d), flush=True)
         else:
             print(_summary_line(d), flush=True)
     return 1 if failed else 0
+
+
+def _error_dict(R, message: str, args, label: str, rec, m, exc) -> dict:
+    """An error result's dict: the warnings found so far kept (the exception's,
+    the measurement's, or the record's), the model the user asked for (or the
+    method's default), the message without the record's path."""
+    warnings = getattr(exc, "warnings", None) or (
+        m.warnings if m is not None else rec.warnings if rec is not None else ()
+    )
+    return R.error_result(
+        message,
+        args.method,
+        args.model,
+        label,
+        warnings=warnings,
+        name=rec.name if rec is not None else None,
+    ).to_dict()
 
 
 def _cmd_demo(args) -> int:
@@ -193,7 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument(
         "--plot",
         metavar="FILE.png",
-        help="overlay picture (with several records: FILE-<record>.png)",
+        help="overlay picture (with several records: FILE-<folder>-<stem>.png)",
     )
     m.add_argument(
         "--no-cache",
