@@ -13,6 +13,8 @@ import pytest
 
 from sagjax import synth
 from sagjax.synth import Catenary, SceneSpec, catenary_from_sag, render
+from sagjax.synth import family2 as f2
+from sagjax.synth.support import supportability
 
 # A small, quick scene (~0.3 MP) with every kind of clutter switched on.
 SMALL = synth.with_image_scale(
@@ -399,3 +401,132 @@ def test_cli_writes_then_refuses(tmp_path, capsys):
     assert _cli_synth.run(args) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "overwrite" in err[0]
+
+
+# ----------------------------------------------------------------------------
+# Second family and supportability.
+
+_F2_CAMERA = {"fx": 900.0, "fy": 900.0, "cx": 499.5, "cy": 374.5, "width": 1000, "height": 750}
+
+
+def _clean_f2(**kw) -> f2.Family2Spec:
+    """A 40 m span seen from 45 m by a 0.75 MP camera, sky only, no sensor
+    noise, no colour fringes: the wire profile alone (sharpening kept)."""
+    base = dict(
+        camera=_F2_CAMERA,
+        position_m=(20.0, -45.0, 1.5),
+        yaw_deg=90.0,
+        pitch_deg=8.0,
+        roll_deg=0.0,
+        end1_m=(0.0, 0.0, 9.0),
+        end2_m=(40.0, 0.0, 9.0),
+        sag_m=1.0,
+        diameter_m=0.04,
+        configuration="single",
+        n_buildings=0,
+        n_trees=0,
+        treeline=False,
+        sky="overcast",
+        wire_contrast=60.0,
+        glint=0.0,
+        chromatic_px=0.0,
+        read_noise=0.0,
+        shot_noise=0.0,
+        grain_px=0.0,
+        jpeg_quality=100,
+        color=False,
+    )
+    return f2.Family2Spec(**{**base, **kw})
+
+
+def test_family2_is_deterministic_and_in_the_first_familys_format(small_scene):
+    spec = f2.family2_set(1, seed=3, image_size=(800, 600))[0]
+    a, b = f2.render_family2(spec, seed=1), f2.render_family2(spec, seed=1)
+    assert a.jpeg_bytes == b.jpeg_bytes and a.truth == b.truth and a.record == b.record
+    assert f2.render_family2(spec, seed=2).jpeg_bytes != a.jpeg_bytes
+    # the record is the first family's, key for key; the truth has all its keys and more
+    assert set(a.record) == set(small_scene.record)
+    assert set(small_scene.truth) <= set(a.truth)
+    assert a.image.shape[:2] == (600, 800)
+    assert len(a.truth["others_centreline_px"]) == len(a.truth["clutter_conductors"])
+    assert a.truth["lsf_fwhm_px"] > 0.5 and a.truth["profile_fwhm_px"] >= a.truth["lsf_fwhm_px"]
+    _check_record_truth(a)
+
+
+@pytest.mark.parametrize("lsf", ["cauchy", "disc"])
+def test_family2_truth_centreline_is_the_ridge(lsf):
+    # Stations over the middle 80 %: the darkest point of the profile across
+    # the wire (a parabola through the three lowest samples, 0.25 px apart)
+    # sits on the true centreline. The profile is symmetric by construction;
+    # what remains is the sky's gradient and 8-bit quantisation (< 0.1 px).
+    scene = f2.render_family2(_clean_f2(lsf=lsf, sharpen_amount=0.6), seed=0)
+    tp = np.asarray(scene.truth["centreline_px"])
+    k = np.arange(int(0.1 * len(tp)), int(0.9 * len(tp)), 10)
+    tang = np.gradient(tp, axis=0)[k]
+    tang /= np.linalg.norm(tang, axis=1, keepdims=True)
+    nrm = np.stack([-tang[:, 1], tang[:, 0]], 1)
+    d = np.arange(-3.0, 3.01, 0.25)
+    pts = (tp[k][:, None, :] + d[None, :, None] * nrm[:, None, :]).astype(np.float32)
+    gray = scene.image.astype(np.float32)
+    prof = cv2.remap(gray, pts[..., 0], pts[..., 1], cv2.INTER_CUBIC)
+    i = np.clip(np.argmin(prof, axis=1), 1, len(d) - 2)
+    r = np.arange(len(k))
+    y0, y1, y2 = prof[r, i - 1], prof[r, i], prof[r, i + 1]
+    off = d[i] + 0.25 * 0.5 * (y0 - y2) / np.maximum(y0 - 2 * y1 + y2, 1e-6)
+    assert np.median(np.abs(off)) < 0.08 and np.percentile(np.abs(off), 95) < 0.2, off
+
+
+def test_family2_set_sizes_layouts_and_inputs():
+    specs = f2.family2_set(60, seed=0)
+    assert f2.family2_set(10, seed=0) == specs[:10]
+    mp = np.array([s.camera["width"] * s.camera["height"] / 1e6 for s in specs])
+    assert mp.min() >= 2.0 and mp.max() <= 25.0
+    assert all(np.any((mp >= lo) & (mp < hi)) for lo, hi in ((2, 5), (5, 12), (12, 25)))
+    aspects = {round(s.camera["width"] / s.camera["height"], 2) for s in specs}
+    assert {1.33, 1.5, 1.78} <= aspects
+    assert {s.configuration for s in specs} == {"flat", "vertical", "delta", "single"}
+    assert {s.lsf for s in specs} == {"cauchy", "disc"} and {s.kind for s in specs} == {
+        "field",
+        "lab",
+    }
+    assert any(s.neutral for s in specs) and any(s.n_crossing_front for s in specs)
+    assert any(s.n_crossing_behind for s in specs) and len({s.jpeg_quality for s in specs}) > 10
+    for s in specs:
+        assert synth._scene_ok(s, 0.03)
+
+
+def test_psf_kernel_and_profile_table():
+    for lsf in ("cauchy", "disc"):
+        spec = _clean_f2(lsf=lsf)
+        k = f2.psf_kernel(spec)
+        assert k.shape[0] == k.shape[1] and k.shape[0] % 2 == 1
+        assert abs(float(k.sum()) - 1.0) < 1e-5 and np.allclose(k, k.T) and np.allclose(k, k[::-1])
+    g = f2._ProfileTable.gaussian(1.3)
+    assert g.lsf_fwhm_px == pytest.approx(2.3548 * 1.3, rel=2e-3)
+    # a wide wire's profile is flat-topped at 1 and as wide as the wire
+    assert g.alpha(np.array([0.0]), np.array([20.0]))[0] == pytest.approx(1.0)
+    assert g.fwhm_with_width(20.0) == pytest.approx(20.0, abs=0.05)
+
+
+def test_supportability_rule():
+    clean = supportability(f2.render_family2(_clean_f2(read_noise=1.5), seed=0))
+    assert clean["supportable"] and clean["median_segment_snr"] > 20 and clean["clear_share"] == 1.0
+    faint = supportability(
+        f2.render_family2(_clean_f2(read_noise=3.0, wire_contrast=4.0, diameter_m=0.01), seed=0)
+    )
+    assert not faint["supportable"] and faint["median_segment_snr"] < 5
+    # Three phases on a crossarm seen broadside from 45 m: 1 m apart in depth,
+    # ~2 px apart in the image, closer than the blur resolves.
+    flat = supportability(
+        f2.render_family2(_clean_f2(read_noise=1.5, configuration="flat", target_phase=1), seed=0)
+    )
+    assert not flat["supportable"] and flat["clear_share"] < 0.9
+    assert flat["nearest_other_fwhm_median"] < 1.5
+
+
+def test_supportability_of_a_first_family_scene(small_scene):
+    s = supportability(small_scene)
+    assert len(s["segment_snr"]) == 16 and s["blur_fwhm_px"] > 2.0
+    assert s["nearest_other_px_min"] < s["nearest_other_px_median"] < np.inf
+    assert s["occluded_fraction"] == small_scene.truth["occluded_fraction"]
+    assert isinstance(s["supportable"], bool) and json.dumps(s)

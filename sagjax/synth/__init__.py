@@ -46,6 +46,10 @@ Public API: `SceneSpec`, `Scene`, `render`, `write_scene`, `Catenary`,
 from __future__ import annotations
 
 from . import background, layout, paper, random_scenes, renderer, spec, truth
+from .family2 import Family2Spec as Family2Spec
+from .family2 import family2_set as family2_set
+from .family2 import family2_spec as family2_spec
+from .family2 import render_family2 as render_family2
 from .paper import PAPER_CAMERA as PAPER_CAMERA
 from .paper import PaperView as PaperView
 from .paper import _ends_margin_px as _ends_margin_px
@@ -60,6 +64,7 @@ from .spec import Scene as Scene
 from .spec import SceneSpec as SceneSpec
 from .spec import scale_intrinsics as scale_intrinsics
 from .spec import with_image_scale as with_image_scale
+from .support import supportability as supportability
 from .truth import Catenary as Catenary
 from .truth import _levelling_deg as _levelling_deg
 from .truth import _make_cam as _make_cam
@@ -69,16 +74,21 @@ from .truth import catenary_from_sag as catenary_from_sag
 __all__ = [
     "PAPER_CAMERA",
     "Catenary",
+    "Family2Spec",
     "PaperView",
     "Scene",
     "SceneSpec",
     "broad_set",
     "catenary_from_sag",
+    "family2_set",
+    "family2_spec",
     "paper_field_span_m",
     "paper_table_views",
     "random_scene_spec",
     "render",
+    "render_family2",
     "scale_intrinsics",
+    "supportability",
     "with_image_scale",
     "write_scene",
 ]

@@ -27,6 +27,9 @@ from .truth import (
 # ============================================================================
 # The wire: partial-coverage profile in a band around the projection.
 
+_N_SEGMENTS = 16  # visibility is judged per 1/16 of the span (support.supportability)
+_FWHM_PER_SIGMA = 2.0 * math.sqrt(2.0 * math.log(2.0))  # a Gaussian's FWHM / sigma
+
 
 def _wire_coverage(px: np.ndarray, width_px: np.ndarray, H: int, W: int):
     """Flat pixel indices (k,) and coverage fractions (k,) of a polyline wire.
@@ -109,7 +112,9 @@ def render(spec: SceneSpec, seed: int = 0) -> Scene:
     roll_deg, pitch_deg, camera_pose {position_m, yaw_deg, pitch_deg,
     roll_deg, R_world_to_cam}, image_shape, clutter_conductors (list of
     {kind: neighbour|neutral|crossing, sag_m, catenary_c_m, ends_world_m,
-    centreline_px}), seed.
+    centreline_px}), seed, family (1), lsf_fwhm_px (the Gaussian PSF's FWHM),
+    noise_std_gray, segment_contrast_gray (|wire - background| luma per 1/16
+    of the span where the wire is not hidden).
 
     Deterministic for a given (spec, seed): clutter geometry, textures and
     sensor noise come from three independent streams of `seed` (the measured
@@ -194,6 +199,16 @@ def render(spec: SceneSpec, seed: int = 0) -> Scene:
     if "front" in masks:
         occluded = masks["front"][ci[:, 1], ci[:, 0]] > 127
     del masks
+    # |wire - background| (luma) per 1/16 of the span, where the wire is not
+    # hidden: the truth `support.supportability` judges visibility by.
+    bg_luma = bg_along @ np.array([0.114, 0.587, 0.299], np.float32)
+    seg = np.minimum((s_main / main.span_m * _N_SEGMENTS).astype(int), _N_SEGMENTS - 1)
+    seg_contrast = []
+    for k in range(_N_SEGMENTS):
+        sel = (seg == k) & ~occluded
+        seg_contrast.append(
+            float(np.median(np.abs(wire_gray - bg_luma[sel]))) if sel.any() else 0.0
+        )
 
     image, jpeg = _sensor(canvas, spec, rng_noise)
     del canvas
@@ -247,6 +262,10 @@ def render(spec: SceneSpec, seed: int = 0) -> Scene:
         },
         "image_shape": list(image.shape),
         "clutter_conductors": clutter_truth,
+        "family": 1,
+        "lsf_fwhm_px": _FWHM_PER_SIGMA * float(spec.psf_sigma_px),
+        "noise_std_gray": float(spec.noise_std),
+        "segment_contrast_gray": seg_contrast,
     }
     return Scene(image=image, jpeg_bytes=jpeg, record=record, truth=truth, spec=spec, seed=seed)
 
