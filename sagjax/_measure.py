@@ -15,6 +15,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from . import _conductor as C
 from . import _result as R
 from ._camera import camera_from_dict
 from ._imageio import ImageError, orient_camera, read_gray
@@ -25,16 +26,8 @@ from ._refine import fit_refine
 METHODS = ("refine", "paper")
 UNCERTAINTY = ("none", "linear", "mcmc")
 MIN_CHORD_PX = 100.0
-# Status thresholds (see README "When sagjax refuses"): share of the curve
-# with a clear wire under it, and the rival share that makes a fit ambiguous.
-MIN_SUPPORT = 0.6
-RIVAL_MAX = 0.8
-# Scatter of the sub-pixel wire points about the fitted curve above which the
-# fit is refused: a clean wire gives 0.15-0.35 px; a curve that hops between
-# the wire and a conductor 2-3 px beside it, or follows a wire too faint to
-# locate, scatters more. Chosen on benchmarks/broad_set.py (seed 0): it
-# refuses 4 of its 5 "ok but > 1 px off" scenes and 10 of 74 good ones.
-MAX_WIRE_SCATTER_PX = 0.5
+# The refine method's status thresholds live with the conductor choice
+# (`sagjax._conductor`: MIN_SUPPORT, CLICK_MARGIN, MAX_SCATTER_WIDTHS, ...).
 
 
 class MeasureError(ValueError):
@@ -254,50 +247,18 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
     )
     st = fit.stations
     sag = fit.summary["sag_m"]
-    status, msg = R.OK, f"sag {sag:.4g} m ({model}, refined)"
+    choice = fit.choice
     moved = np.linalg.norm(fit.ends_px - rec.ends_px, axis=1)
     if short:
         status, msg = R.TOO_SHORT, short
-    elif st.support_fraction < 0.2:
-        status, msg = (
-            R.NO_EVIDENCE,
-            (
-                f"no wire found along the fitted curve (clear ridge at {100 * st.support_fraction:.0f} % "
-                "of it). Check that the clicks are on the wire's attachment points and that the wire "
-                "is visible in the photo."
-            ),
-        )
-    elif st.support_fraction < MIN_SUPPORT:
-        status, msg = (
-            R.WEAK_EVIDENCE,
-            (
-                f"the wire is visible along only {100 * st.support_fraction:.0f} % of the fitted curve "
-                f"(need {100 * MIN_SUPPORT:.0f} %): occlusion, low contrast or a wrong curve. Retake "
-                "with the wire against the sky, or check the clicks."
-            ),
-        )
-    elif np.isfinite(st.residual_rms_px) and st.residual_rms_px > MAX_WIRE_SCATTER_PX:
-        status, msg = (
-            R.AMBIGUOUS,
-            (
-                f"the wire points scatter by {st.residual_rms_px:.2f} px about the fitted curve "
-                f"(> {MAX_WIRE_SCATTER_PX} px): a conductor running close beside this one, or a wire "
-                "too faint to locate. Check the overlay picture; a closer or more frontal photo helps."
-            ),
-        )
-    elif fit.rival_share >= RIVAL_MAX:
-        status, msg = (
-            R.AMBIGUOUS,
-            (
-                f"another curve through the ends fits {100 * fit.rival_share:.0f} % as well as the best: "
-                "a neighbouring conductor or clutter competes. Check the overlay picture."
-            ),
-        )
-    elif fit.grid_best == len(fit.grid_ratio) - 1:
-        status, msg = (
-            R.AT_GRID_EDGE,
-            "the best candidate is on the edge of the searched sag/span range",
-        )
+    else:
+        status, msg = choice.status, _choice_message(fit, rec, model)
+        if status == R.OK and fit.grid_best == len(fit.grid_ratio) - 1:
+            status, msg = (
+                R.AT_GRID_EDGE,
+                "the best candidate is on the edge of the searched sag/span range; "
+                "pass a wider grid_ratio",
+            )
     return R.Measurement(
         status=status,
         message=msg,
@@ -323,6 +284,12 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
             "wire_residual_rms_px": st.residual_rms_px,
             "peak_snr_median": st.peak_snr_median,
             "rival_share": fit.rival_share,
+            "confidence": choice.confidence,
+            "choice_reason": choice.reason,
+            "hypotheses": [h.as_dict() for h in fit.hypotheses],
+            "chosen_hypothesis": choice.index,
+            "segments": st.segments.tolist(),
+            "lsf_std_px": st.lsf_std_px,
             "evidence_px": fit.evidence_px,
             "reduction": fit.summary["reduction"],
             "timings_s": dict(fit.timings_s),
@@ -330,6 +297,106 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
         },
         fit=fit,
     )
+
+
+def _where(fit, runs) -> str:
+    """'x 224-450 px (0-19 % of the span from end 1)' for segment runs."""
+    curve = np.asarray(fit.curve_px)
+    parts = []
+    for a, b in runs:
+        # Stations cover 3-97 % of the curve's arc length; segments split that.
+        fa, fb = 0.03 + 0.94 * a, 0.03 + 0.94 * b
+        seg = np.linalg.norm(np.diff(curve, axis=0), axis=1)
+        s = np.concatenate([[0.0], np.cumsum(seg)]) / max(seg.sum(), 1e-9)
+        xa, xb = np.interp([fa, fb], s, curve[:, 0])
+        parts.append(
+            f"x {min(xa, xb):.0f}-{max(xa, xb):.0f} px ({100 * fa:.0f}-{100 * fb:.0f} % "
+            "of the curve from end 1)"
+        )
+    return "; ".join(parts)
+
+
+def _what_to_check(runs) -> str:
+    near1 = any(a < 0.25 for a, _ in runs)
+    near2 = any(b > 0.75 for _, b in runs)
+    middle = any(a >= 0.25 and b <= 0.75 for a, b in runs) or not runs
+    checks = []
+    if near1:
+        checks.append("the click at end 1")
+    if near2:
+        checks.append("the click at end 2")
+    if middle or (near1 and near2):
+        checks.append("the ranges and the levelling (roll, pitch), which set the curve's shape")
+    return ", ".join(checks)
+
+
+def _choice_message(fit, rec, model) -> str:
+    """What the conductor choice found, in words a crew can act on."""
+    ch = fit.choice
+    st = fit.stations
+    d = ch.detail
+    win = fit.hypotheses[ch.index]
+    if ch.status == R.OK:
+        return f"sag {win.sag_m:.4g} m ({model}, refined; confidence {ch.confidence:.2f})"
+    if ch.reason == "no_wire":
+        return (
+            f"no wire found along the fitted curve (clear ridge at {100 * st.support_fraction:.0f} % "
+            "of it). Check that the clicks are on the wire's attachment points and that the wire "
+            "is visible in the photo."
+        )
+    if ch.reason == "partial":
+        runs = d.get("unsupported_runs", [])
+        return (
+            f"the wire is visible along only {100 * st.support_fraction:.0f} % of the fitted curve "
+            f"(need {100 * C.MIN_SUPPORT:.0f} %); not seen at {_where(fit, runs)}: occlusion, low "
+            f"contrast or a wrong curve. Check {_what_to_check(runs)}, or retake with the wire "
+            "against the sky."
+        )
+    if ch.reason in ("rival", "fainter_rival"):
+        others = [fit.hypotheses[j] for j in ch.competitors]
+        sags = ", ".join(f"{h.sag_m:.3f} m" for h in [win, *others])
+        if ch.reason == "rival":
+            return (
+                f"{1 + len(others)} conductors fit the clicked ends about equally well (candidate "
+                f"sags {sags}; confidence {ch.confidence:.2f}): the clicks cannot tell which wire "
+                "is meant. Zoom in and click the attachment points exactly, or photograph from "
+                "where the wires separate more."
+            )
+        return (
+            f"a fainter curve fits the clicked ends clearly better than the visible wire (candidate "
+            f"sags {sags}): the clear wire may be a neighbouring conductor. Check the overlay; "
+            "click the attachment points exactly, or retake with the wire against the sky."
+        )
+    if ch.reason == "beside":
+        runs = d.get("beside_runs", [])
+        offs = d.get("beside_offsets_px", [])
+        off = f" by up to {max(abs(o) for o in offs):.1f} px" if offs else ""
+        return (
+            f"the fitted curve runs beside a visible wire rather than on it{off} at "
+            f"{_where(fit, runs)}: the curve model, the clicks and the wire disagree there. "
+            f"Check {_what_to_check(runs)}."
+        )
+    if ch.reason == "scatter":
+        return (
+            f"the wire points scatter by {st.residual_rms_px:.2f} px about the fitted curve "
+            f"(> {d.get('scatter_limit_px', float('nan')):.2f} px, {C.MAX_SCATTER_WIDTHS} of the "
+            f"wire's line-spread std {st.lsf_std_px:.2f} px): a conductor running close beside this one, "
+            "or a wire too faint to locate. Check the overlay picture; a closer or more frontal "
+            "photo helps."
+        )
+    if ch.reason == "end_slid":
+        ends = d.get("slid_ends", [])
+        moved = np.linalg.norm(fit.ends_px - rec.ends_px, axis=1)
+        what = ", ".join(
+            f"end {e} moved {moved[e - 1]:.1f} px ({win.end_shift_sigmas[e - 1]:.1f} click sigmas)"
+            for e in ends
+        )
+        return (
+            f"to follow the wire, {what} from the click: the curve may have slid onto another "
+            f"conductor, or the click is off the attachment point. Check the click at "
+            f"{' and '.join(f'end {e}' for e in ends)}."
+        )
+    return f"refused ({ch.reason})"
 
 
 def measure_many(paths, **kw):

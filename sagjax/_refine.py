@@ -11,14 +11,23 @@ Data flow (coarse to fine):
 3. BFGS on the reduced map over the curve parameter k and small offsets of
    both ends (bounded by +-3 click sigmas through a tanh, and penalised by the
    click prior, so an end can slide onto the wire but not jump to another).
-4. The ridge map at full resolution (2 px), only on the tiles of a narrow
-   band around that curve: BFGS again. The 1.2 px map of step 5 covers the
-   same tiles and is built meanwhile in a worker thread.
-5. Stations along the curve on a 1.2 px ridge map: the sub-pixel ridge peak
-   across the wire. A Levenberg-Marquardt polish fits the curve to these wire
-   points (with the click prior); the stations then give the support (how
-   much of the curve the evidence covers) and the wire-localisation residuals
-   used by the uncertainty code.
+4. The ridge maps at full resolution (2 px, and 1.2 px for the stations,
+   built meanwhile in a worker thread), only on the tiles of a band around
+   the seed curve wide enough for its neighbours: BFGS again on the 2 px map.
+5. Hypotheses: besides that seed (and a distinct coarse rival), every local
+   maximum of the fitness on the 1.2 px map when curves through the ends are
+   swept over +-12 px (at least 4 reduced px) at mid-span: the other phases,
+   the neutral, an edge, a blend between two wires. Each is refined by BFGS
+   on the 1.2 px map and polished on its own wire points (step 6).
+6. Stations along each curve: the sub-pixel ridge peak across the wire. A
+   Levenberg-Marquardt polish fits the curve to these wire points (with the
+   click prior); the stations then give, per segment of the curve, whether
+   it lies on a ridge, beside one, or over none (occlusion), and the
+   wire-localisation residuals used by the uncertainty code.
+7. The conductor choice (`_conductor.choose`): the clicks decide between the
+   curves that lie on a wire along their length; the winner must win
+   clearly, and its own checks are in units of the wire's line-spread std
+   measured in the photo (`wire_lsf_width`).
 
 The fitness is the arc-length-weighted mean of the bilinearly sampled ridge
 response along the projected curve, so curves of different image lengths
@@ -29,6 +38,7 @@ once (`curve_fitness`) and used by the grid and both BFGS stages.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -44,7 +54,8 @@ import optimistix as optx
 
 from . import _evidence as ev
 from ._camera import Camera
-from ._geometry import image_curve_px, k_from_sag_ratio, span_summary
+from ._conductor import Hypothesis, choose, curves_apart_px, distinct
+from ._geometry import image_curve_px, k_from_sag_ratio, sag_ratio, span_summary
 
 # Scales (px) of the full-resolution ridge maps, coarse to fine. 1.2 px
 # matches a sub-pixel wire blurred by a typical phone PSF (0.6-1.5 px).
@@ -62,7 +73,6 @@ END_BOUND_SIGMAS = 3.0
 # BFGS stops when a step moves the curve by less than about this (px): the
 # stations' least-squares polish, not BFGS, sets the final sub-pixel position.
 BFGS_TOL_PX = 1e-4
-RIVAL_RATIO = 0.8  # a rival local maximum above this share of the best is a doubt
 STATION_SPACING_PX = 8.0
 PROFILE_HALF_PX = 8.0
 PROFILE_STEP_PX = 0.25
@@ -292,45 +302,108 @@ def stations_along(curve_px: np.ndarray, spacing_px: float = STATION_SPACING_PX,
 
 
 N_SEGMENTS = 16
+# Segment states (`StationReport.segments`).
+SEG_NONE, SEG_ON, SEG_BESIDE = 0, 1, -1
+# Thresholds in units of the wire's line-spread std in the photo
+# (`wire_lsf_width`: blur, wire width and defocus together), so that they mean
+# the same at 2 and at 25 megapixels.
+ON_TOL_WIDTHS = 1.0  # a segment's ridge peak this close to the curve: the curve is on it
+BESIDE_REACH_WIDTHS = 4.0  # a ridge this close but not on the curve: the curve is beside a wire
+# A segment's mean ridge must stand this far above the same statistic far
+# from the curve (robust sigmas) to count as a wire.
+SEGMENT_SNR_MIN = 3.0
+DEFAULT_WIDTH_PX = 1.0  # LSF std when too few wire points to measure it
 
 
-def _segment_support(offs, prof, t_frac, bg_med, bg_mad, snr_min) -> float:
-    """Share of N_SEGMENTS equal parts of the curve whose MEAN cross-profile has
-    a clear ridge on the curve (|offset| <= 1.5 px, its own maximum, SNR >= snr_min
-    against the background scatter shrunk by sqrt(stations in the segment)).
+def _local_maxima(v: np.ndarray) -> np.ndarray:
+    """Indices of interior local maxima (plateaus count once, at their left end)."""
+    i = np.flatnonzero((v[1:-1] > v[:-2]) & (v[1:-1] >= v[2:])) + 1
+    return i
 
-    Averaging over a segment lets a faint but real wire count as present while a
-    gap (occlusion, a curve off the wire) still shows: a single station's SNR
-    would refuse faint wires the curve fit pins down perfectly.
-    """
+
+def _peak_width(offs: np.ndarray, mean: np.ndarray, i: int, bg: float) -> float:
+    """Std (px) of the Gaussian with the same half-width at half maximum as
+    the peak at i, from both flanks (linear interpolation); NaN if a flank
+    never falls to half height within the profile."""
+    half = bg + 0.5 * (mean[i] - bg)
+    if mean[i] <= bg:
+        return float("nan")
+    hw = []
+    for step in (-1, 1):
+        j = i
+        while 0 <= j + step < len(mean) and mean[j + step] > half:
+            j += step
+        if not 0 <= j + step < len(mean):
+            return float("nan")
+        a, b = mean[j], mean[j + step]
+        x = offs[j] + (offs[j + step] - offs[j]) * (a - half) / max(a - b, 1e-12)
+        hw.append(abs(x - offs[i]))
+    return float(np.mean(hw) / 1.1774)
+
+
+def _segments(offs, prof, t_frac, snr_min, width_px):
+    """Per segment of N_SEGMENTS equal parts of the curve: state (on / beside /
+    none) and the offset of its ridge (px).
+
+    Each segment's MEAN cross-profile is used, so a faint but real wire counts
+    as present, while a curve that runs beside a wire (a ridge clearly there,
+    but off the curve by more than ON_TOL_WIDTHS) or a gap (occlusion: no
+    ridge at all) still shows. "Clearly there" is judged against the same
+    segment means far from the curve (|offset| >= 4 px): their robust spread
+    is the null distribution of exactly this statistic, correlations along
+    the curve included (a per-station scatter shrunk by sqrt(stations) lets a
+    curve fitted to noise find "ridges"). Merging segments to find fainter
+    wires was tried and rejected: a curve fitted to noise collects a bias
+    that does not average down, so a blank photo then showed a "wire" along a
+    quarter of its span. `width_px`: the wire's LSF std (px)."""
     seg = np.minimum((t_frac * N_SEGMENTS).astype(int), N_SEGMENTS - 1)
-    near = np.abs(offs) <= 1.5
-    good = 0
-    for i in range(N_SEGMENTS):
-        rows = prof[seg == i]
-        if len(rows) == 0:
+    means = np.stack(
+        [
+            prof[seg == i].mean(axis=0) if np.any(seg == i) else np.full(len(offs), np.nan)
+            for i in range(N_SEGMENTS)
+        ]
+    )
+    far = means[:, np.abs(offs) >= 4.0]
+    far = far[np.isfinite(far)]
+    bg = float(np.median(far))
+    scale = float(1.4826 * np.median(np.abs(far - bg))) + 1e-6
+    tol, reach = ON_TOL_WIDTHS * width_px, BESIDE_REACH_WIDTHS * width_px
+    state = np.zeros(N_SEGMENTS, int)
+    peak_off = np.full(N_SEGMENTS, np.nan)
+    for i, m in enumerate(means):
+        if not np.all(np.isfinite(m)):
             continue
-        mean = rows.mean(axis=0)
-        peak = mean[near].max()
-        snr = (peak - bg_med) / (bg_mad / np.sqrt(len(rows)))
-        good += bool(snr >= snr_min and peak >= mean.max() - 1e-9)
-    return good / N_SEGMENTS
+        pk = _local_maxima(m)
+        pk = pk[((m[pk] - bg) / scale >= snr_min) & (np.abs(offs[pk]) <= reach)]
+        if len(pk) == 0:
+            continue
+        on = pk[np.abs(offs[pk]) <= tol]
+        if len(on):
+            state[i], peak_off[i] = SEG_ON, offs[on[np.argmax(m[on])]]
+        else:
+            state[i], peak_off[i] = SEG_BESIDE, offs[pk[np.argmax(m[pk])]]
+    return state, peak_off
 
 
 @dataclass(frozen=True)
 class StationReport:
     offsets_px: np.ndarray  # sub-pixel peak offset across the curve (NaN: no peak)
     supported: np.ndarray  # bool per station
-    support_fraction: float
+    support_fraction: float  # share of segments with the curve on a ridge
     residual_rms_px: float  # RMS offset of supported stations
     peak_snr_median: float
     points_px: np.ndarray
     normals: np.ndarray
     t_frac: np.ndarray  # arc-length fraction along the image curve
     t_curve: np.ndarray  # curve parameter t of each station
+    segments: np.ndarray  # SEG_ON / SEG_BESIDE / SEG_NONE per segment
+    segment_offset_px: np.ndarray  # offset of each segment's ridge (NaN: none)
+    lsf_std_px: float  # the wire's line-spread std in the photo: the thresholds' unit
 
 
-def analyse_stations(maps: Maps, curve_px: np.ndarray, snr_min: float = 5.0) -> StationReport:
+def analyse_stations(
+    maps: Maps, curve_px: np.ndarray, snr_min: float = 5.0, width_px: float = DEFAULT_WIDTH_PX
+) -> StationReport:
     pts, normals, tf, t_curve = stations_along(curve_px)
     n_off = int(round(2 * PROFILE_HALF_PX / PROFILE_STEP_PX)) + 1
     # Pad to a fixed count so jit traces once per process, not per record.
@@ -359,23 +432,54 @@ def analyse_stations(maps: Maps, curve_px: np.ndarray, snr_min: float = 5.0) -> 
     frac = np.where(safe, 0.5 * (yl - yr) / np.where(safe, den, 1.0), 0.0)
     off = offs[j] + np.clip(frac, -0.5, 0.5) * PROFILE_STEP_PX
     snr = (peak - bg_med) / bg_mad
-    # A station supports the curve where a clear ridge peaks near it that is
-    # also the strongest thing in its own profile (else clutter beside it).
-    local_max = peak >= np.max(prof, axis=1) - 1e-9
-    supported = (snr >= snr_min) & local_max & (np.abs(off) <= 1.5)
+    # A station supports the curve where a clear ridge peaks near it: a true
+    # local maximum (inside the +-2 px window, not its rim, which would be
+    # the flank of something beside). A stronger line a few px away does not
+    # veto it: which of two parallel ridges is the wire is decided between
+    # hypotheses (`choose_hypothesis`), not per station.
+    inner = (peak >= yl) & (peak >= yr) & (np.abs(offs[j]) < 2.0 - 1e-9)
+    supported = (snr >= snr_min) & inner & (np.abs(off) <= 1.5)
     off = np.where(supported, off, np.nan)
     rms = float(np.sqrt(np.nanmean(off**2))) if supported.any() else float("nan")
+    state, seg_off = _segments(offs, prof, tf, SEGMENT_SNR_MIN, width_px)
     return StationReport(
         offsets_px=off,
         supported=supported,
-        support_fraction=_segment_support(offs, prof, tf, bg_med, bg_mad, snr_min),
+        support_fraction=float(np.mean(state == SEG_ON)),
         residual_rms_px=rms,
         peak_snr_median=float(np.median(snr)),
         points_px=pts,
         normals=normals,
         t_frac=tf,
         t_curve=t_curve,
+        segments=state,
+        segment_offset_px=seg_off,
+        lsf_std_px=float(width_px),
     )
+
+
+def wire_lsf_width(gray: np.ndarray, stations: StationReport) -> float:
+    """Std (px) of the wire's line-spread function in the photo itself: the
+    mean gray-level profile across the supported stations, each centred on its
+    sub-pixel peak, measured by its half-width at half depth (robust to a
+    neighbour beyond ~2 std). Blur, wire width and defocus together: the unit
+    of the refusal thresholds. NaN with fewer than 10 wire points."""
+    ok = stations.supported & np.isfinite(stations.offsets_px)
+    if ok.sum() < 10:
+        return float("nan")
+    u = np.arange(-6.0, 6.0 + 1e-9, 0.25)
+    centre = stations.points_px[ok] + stations.offsets_px[ok, None] * stations.normals[ok]
+    q = centre[:, None, :] + u[None, :, None] * stations.normals[ok][:, None, :]
+    mx, my = q[..., 0].astype(np.float32), q[..., 1].astype(np.float32)
+    img = np.ascontiguousarray(gray, np.float32)
+    prof = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).mean(axis=0)
+    base = float(np.median(prof[np.abs(u) >= 4.5]))
+    i0 = int(np.argmin(np.abs(u)))
+    dip = prof - base
+    if dip[i0] < 0:  # dark wire: measure the depth
+        dip = -dip
+    i = i0 + int(np.argmax(dip[i0 - 2 : i0 + 3])) - 2
+    return _peak_width(u, dip, i, 0.0)
 
 
 def wire_points(stations: StationReport, max_n: int = MAX_STATIONS):
@@ -427,7 +531,17 @@ def polish(
 
 
 # ----------------------------------------------------------------------------
-# The whole coarse-to-fine fit.
+# The whole coarse-to-fine fit, in stages (`fit_refine` reads top to bottom):
+# problem setup -> coarse seed -> fine maps -> hypotheses -> each refined and
+# polished -> the conductor choice (`_conductor.choose`).
+
+# Neighbouring conductors closer than the coarse grid can separate are looked
+# for within this reach (full px, mid-span) of the seed: 4 reduced pixels, and
+# never less than 12 px.
+HYP_REACH_MIN_PX = 12.0
+HYP_SWEEP_STEP_PX = 0.5
+HYP_MIN_SHARE = 0.3  # a sweep maximum below this share of the best is not a hypothesis
+MAX_HYPOTHESES = 6
 
 
 @dataclass(frozen=True)
@@ -441,7 +555,7 @@ class RefineFit:
     grid_ratio: np.ndarray
     grid_fitness: np.ndarray
     grid_best: int
-    rival_share: float  # best rival local max / best (0 if none)
+    rival_share: float  # best rival local max of the coarse grid / best (0 if none)
     iterations: list[int]
     solver_results: list[str]
     stations: StationReport
@@ -450,6 +564,8 @@ class RefineFit:
     timings_s: dict[str, float]
     fine_maps: Maps
     polish: dict
+    hypotheses: list = dataclasses.field(default_factory=list)  # distinct _conductor.Hypothesis
+    choice: object = None  # _conductor.Choice (index into hypotheses)
 
 
 def coarse_factor(width_px: int, height_px: int) -> int:
@@ -506,6 +622,250 @@ def _rival_peak(grid_ratio, J, best, min_sep_ratio) -> tuple[int, float]:
     return j, float(J[j] / J[best])
 
 
+@dataclass
+class _Problem:
+    """What every stage needs: the model, camera, photo, clicked span, and
+    the solver log (iterations, result codes, timings) the stages append to."""
+
+    model: str
+    camera: Camera
+    gray: np.ndarray
+    span: Span
+    click_sigma_px: float
+    q: float  # chord slope dh / S at the clicked ends
+    chord_px: float
+    n: int  # samples along a full-resolution curve
+    iterations: list = dataclasses.field(default_factory=list)
+    codes: list = dataclasses.field(default_factory=list)
+    timings: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def sigma(self):
+        return jnp.asarray(self.click_sigma_px, jnp.float64)
+
+    @property
+    def k_per_px(self) -> float:
+        return 8.0 / max(self.chord_px, 1.0)
+
+    def with_ends(self, ends_px) -> Span:
+        return eqx.tree_at(lambda s: s.ends_px, self.span, jnp.asarray(ends_px, jnp.float64))
+
+    def curve(self, k, ends_px, n: int | None = None) -> np.ndarray:
+        return np.asarray(
+            span_curve(self.model, self.camera, self.with_ends(ends_px), k, n or self.n)
+        )
+
+    def bfgs(self, maps: Maps, k_seed, ends_seed, n_pts: int, sigma_map_px: float) -> RefineOut:
+        out = refine(
+            self.model,
+            self.camera,
+            self.with_ends(ends_seed),
+            maps,
+            jnp.asarray(k_seed),
+            self.span.ends_px,
+            self.sigma,
+            self.k_per_px,
+            jnp.asarray(sigma_map_px, jnp.float64),
+            n_pts,
+        )
+        self.iterations.append(int(out.steps))
+        self.codes.append(_result_name(out.result))
+        return out
+
+    def lap(self, name: str, t0: float) -> float:
+        now = time.perf_counter()
+        self.timings[name] = self.timings.get(name, 0.0) + now - t0
+        return now
+
+
+@dataclass(frozen=True)
+class _Seed:
+    k: float
+    ends_px: np.ndarray
+    fitness_seed_coarse: float
+    grid_ratio: np.ndarray
+    grid_k: np.ndarray
+    grid_fitness: np.ndarray
+    grid_best: int
+    rival_share: float
+    rival: tuple | None  # (k, ends) of a distinct coarse rival, refined
+
+
+def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
+    """Steps 1-3: reduced image, ridge map, grid over sag/span with the
+    clicked ends, BFGS from the best (and from a strong distinct rival)."""
+    t0 = time.perf_counter()
+    H, W = p.gray.shape
+    small, f = _reduce(p.gray)
+    coarse = dense_maps(ev.ridge_response(small, COARSE_SIGMA_PX), f)
+    t0 = p.lap("coarse_evidence", t0)
+    ratios = GRID_RATIO if grid_ratio is None else np.asarray(grid_ratio)
+    k_grid = k_from_sag_ratio(p.model, ratios, p.q)
+    n_coarse = n_samples_for(int(W / f), int(H / f), COARSE_SPACING_PX)
+    J = np.asarray(grid_fitness(p.model, p.camera, p.span, coarse, jnp.asarray(k_grid), n_coarse))
+    best = int(np.argmax(J))
+    # Rivals must differ by more than ~3 reduced pixels at mid-span.
+    rival_idx, rival = _rival_peak(ratios, J, best, 3.0 * f / max(p.chord_px, 1.0))
+    t0 = p.lap("grid", t0)
+    clicked = np.asarray(p.span.ends_px)
+    out = p.bfgs(coarse, k_grid[best], clicked, n_coarse, COARSE_SIGMA_PX * f)
+    alt_seed = None
+    if rival >= HYP_MIN_SHARE:
+        # A distinct second peak of the grid becomes a hypothesis of its own
+        # (the conductor choice compares them), unless BFGS merges it.
+        alt = p.bfgs(coarse, k_grid[rival_idx], clicked, n_coarse, COARSE_SIGMA_PX * f)
+        ca = p.curve(alt.k, alt.ends_px, n_coarse)
+        cb = p.curve(out.k, out.ends_px, n_coarse)
+        if np.sqrt(np.mean(np.sum((ca - cb) ** 2, axis=1))) > 2.0 * f:
+            if float(alt.fitness) > float(out.fitness):
+                out, alt = alt, out
+            alt_seed = (float(alt.k), np.asarray(alt.ends_px))
+    p.lap("coarse_refine", t0)
+    return _Seed(
+        k=float(out.k),
+        ends_px=np.asarray(out.ends_px),
+        fitness_seed_coarse=float(out.fitness_seed),
+        grid_ratio=ratios,
+        grid_k=k_grid,
+        grid_fitness=J,
+        grid_best=best,
+        rival_share=rival,
+        rival=alt_seed,
+    )
+
+
+def _fine_maps(p: _Problem, curves_px: list[np.ndarray], reach_px: float):
+    """Step 4's maps at full resolution on the tiles of a band around the
+    seed curves, wide enough for the hypothesis sweep: the 2 px map (seed
+    BFGS) and the 1.2 px station map, built in a worker thread meanwhile
+    (OpenCV and XLA both release the GIL). Returns (fine2 job, station job)."""
+    H, W = p.gray.shape
+    band = reach_px + 10.0
+    keys = ev.tiles_near_points(np.concatenate(curves_px), band, (H, W))
+    ny, nx = -(-H // ev.TILE_PX), -(-W // ev.TILE_PX)
+    min_slots = 4 * (nx + ny)
+
+    def band_map(s_px):
+        t0 = time.perf_counter()
+        tm = ev.build_tiled_map(
+            p.gray,
+            keys,
+            partial(ev.ridge_response, sigma_px=s_px),
+            ev.ridge_margin_px(s_px),
+            min_slots=min_slots,
+        )
+        return tm, time.perf_counter() - t0
+
+    return band_map
+
+
+def _polish_on_wire(p: _Problem, fine: Maps, k, ends_px, width_px: float):
+    """Step 5: wire points on the station map, then the least-squares polish
+    (twice: the second pass drops stations beyond 3 robust sigmas). Returns
+    (k, ends, curve, stations, info); the polish is kept unless it clearly
+    loses evidence or leaves the click bound."""
+    curve = p.curve(k, ends_px)
+    J_before = float(_fitness_jit(fine, jnp.asarray(curve)))
+    stations = analyse_stations(fine, curve, width_px=width_px)
+    info = {"applied": False}
+    if stations.supported.sum() < 10:
+        return float(k), np.asarray(ends_px), curve, stations, info
+    tw, wp, nr, w = wire_points(stations)
+    sig = max(float(stations.residual_rms_px), 0.05)
+    k_p, e_p = k, jnp.asarray(ends_px)
+    for _ in range(2):
+        k_p, e_p, r, steps, res = polish(
+            p.model,
+            p.camera,
+            p.with_ends(e_p),
+            k_p,
+            p.span.ends_px,
+            p.sigma,
+            jnp.asarray(tw),
+            jnp.asarray(wp),
+            jnp.asarray(nr),
+            jnp.asarray(w),
+            jnp.asarray(sig),
+        )
+        rw = np.asarray(r)[: len(w)] * sig
+        used = w > 0
+        mad = 1.4826 * np.median(np.abs(rw[used])) + 1e-3
+        w = np.where(np.abs(rw) <= 3.0 * mad, w, 0.0)
+        sig = max(float(np.sqrt(np.sum(w * rw**2) / max(w.sum() - 5, 1))), 0.05)
+    p.iterations.append(int(steps))
+    p.codes.append(_result_name(res))
+    p_curve = p.curve(k_p, e_p)
+    J_p = float(_fitness_jit(fine, jnp.asarray(p_curve)))
+    clicked = np.asarray(p.span.ends_px)
+    bound_ok = bool(
+        np.all(np.abs(np.asarray(e_p) - clicked) <= END_BOUND_SIGMAS * p.click_sigma_px)
+    )
+    if J_p >= 0.98 * J_before and bound_ok and float(k_p) >= 0:
+        k, ends_px, curve = k_p, e_p, p_curve
+        stations = analyse_stations(fine, curve, width_px=width_px)
+        info = {"applied": True}
+    info |= {
+        "fitness_before": J_before,
+        "fitness_after": J_p,
+        "wire_points": int(w.sum()),
+        "wire_sigma_px": sig,
+    }
+    return float(k), np.asarray(ends_px), curve, stations, info
+
+
+def _sweep_seeds(p: _Problem, fine: Maps, k0: float, ends_px, reach_px: float) -> list[float]:
+    """k values of the local maxima of the fitness on the station map when the
+    curve through `ends_px` is swept over +-reach_px at mid-span (step
+    HYP_SWEEP_STEP_PX): every ridge parallel to the seed, not just the one
+    the seed converged to."""
+    r0 = float(sag_ratio(p.model, p.q, k0))
+    # Mid-span image displacement per unit of sag/span, measured, since it
+    # depends on the view (larger than the chord for an oblique span).
+    dr = 1e-3
+    c0 = p.curve(k0, ends_px, 65)
+    c1 = p.curve(float(k_from_sag_ratio(p.model, np.array([r0 + dr]), p.q)[0]), ends_px, 65)
+    px_per_ratio = max(float(np.linalg.norm(c1[32] - c0[32])) / dr, 1e-6)
+    n_steps = int(round(reach_px / HYP_SWEEP_STEP_PX))
+    offs = np.arange(-n_steps, n_steps + 1) * HYP_SWEEP_STEP_PX
+    ratios = np.maximum(r0 + offs / px_per_ratio, 0.0)
+    ks = k_from_sag_ratio(p.model, ratios, p.q)
+    n_fine = n_samples_for(p.gray.shape[1], p.gray.shape[0], FINE_SPACING_PX)
+    J = np.asarray(
+        grid_fitness(p.model, p.camera, p.with_ends(ends_px), fine, jnp.asarray(ks), n_fine)
+    )
+    peaks = _local_maxima(np.concatenate([[-np.inf], J, [-np.inf]])) - 1
+    peaks = peaks[J[peaks] >= HYP_MIN_SHARE * max(J.max(), 1e-12)]
+    peaks = peaks[np.argsort(-J[peaks])][:MAX_HYPOTHESES]
+    return [float(ks[i]) for i in peaks]
+
+
+def _hypothesis(p: _Problem, fine: Maps, k, ends_px, source: str) -> Hypothesis:
+    k, ends, curve, stations, info = _polish_on_wire(p, fine, k, ends_px, DEFAULT_WIDTH_PX)
+    shift = np.linalg.norm(ends - np.asarray(p.span.ends_px), axis=1) / p.click_sigma_px
+    sag = float(
+        span_summary(
+            p.model,
+            p.camera,
+            jnp.asarray(ends),
+            p.span.ranges_m,
+            k,
+            p.span.roll_deg,
+            p.span.pitch_deg,
+        )["sag_m"]
+    )
+    return Hypothesis(
+        k=k,
+        ends_px=ends,
+        curve_px=curve,
+        fitness=float(_fitness_jit(fine, jnp.asarray(curve))),
+        stations=stations,
+        polish=info,
+        end_shift_sigmas=shift,
+        source=source,
+        sag_m=sag,
+    )
+
+
 def fit_refine(
     gray: np.ndarray,
     camera: Camera,
@@ -518,203 +878,122 @@ def fit_refine(
     pitch_deg: float = 0.0,
     grid_ratio: np.ndarray | None = None,
 ) -> RefineFit:
-    """Coarse-to-fine fit (module docstring). Call inside `jax.enable_x64(True)`."""
-    tick = time.perf_counter()
-    timings: dict[str, float] = {}
+    """Coarse-to-fine fit with conductor hypotheses (module docstring). Call
+    inside `jax.enable_x64(True)`."""
     H, W = gray.shape
-    n = n_samples_for(W, H)
     span = Span(
         jnp.asarray(ends_px, jnp.float64),
         jnp.asarray(ranges_m, jnp.float64),
         jnp.asarray(roll_deg, jnp.float64),
         jnp.asarray(pitch_deg, jnp.float64),
     )
-    ends_clicked = span.ends_px
-    sigma = jnp.asarray(click_sigma_px, jnp.float64)
     summ = span_summary(
         model, camera, span.ends_px, span.ranges_m, 0.0, span.roll_deg, span.pitch_deg
     )
-    q = float(summ["height_difference_m"] / summ["span_m"])
+    p = _Problem(
+        model=model,
+        camera=camera,
+        gray=gray,
+        span=span,
+        click_sigma_px=float(click_sigma_px),
+        q=float(summ["height_difference_m"] / summ["span_m"]),
+        chord_px=float(np.linalg.norm(np.asarray(ends_px)[1] - np.asarray(ends_px)[0])),
+        n=n_samples_for(W, H),
+    )
 
-    # 1-2. reduced map and grid.
-    small, f = _reduce(gray)
-    coarse = dense_maps(ev.ridge_response(small, COARSE_SIGMA_PX), f)
-    timings["coarse_evidence"] = time.perf_counter() - tick
-    ratios = GRID_RATIO if grid_ratio is None else np.asarray(grid_ratio)
-    k_grid = k_from_sag_ratio(model, ratios, q)
-    chord_px = float(np.linalg.norm(ends_px[1] - ends_px[0]))
-    k_per_px = 8.0 / max(chord_px, 1.0)
-    # The reduced map needs only ~1 sample per reduced pixel.
-    n_coarse = n_samples_for(int(W / f), int(H / f), COARSE_SPACING_PX)
-    J = np.asarray(grid_fitness(model, camera, span, coarse, jnp.asarray(k_grid), n_coarse))
-    best = int(np.argmax(J))
-    # Rivals must differ by more than ~3 reduced pixels at mid-span.
-    rival_idx, rival = _rival_peak(ratios, J, best, 3.0 * f / max(chord_px, 1.0))
-    timings["grid"] = time.perf_counter() - tick - sum(timings.values())
+    # 1-3. coarse seed (and a distinct coarse rival, if any).
+    seed = _coarse_seed(p, grid_ratio)
+    f = coarse_factor(W, H)
+    reach = max(HYP_REACH_MIN_PX, 4.0 * f)
+    seed_curves = [p.curve(seed.k, seed.ends_px)]
+    if seed.rival is not None:
+        seed_curves.append(p.curve(*seed.rival))
 
-    iters, codes = [], []
-
-    def run(maps, span_seed, k_seed, n_pts, sigma_map_px):
-        out = refine(
-            model,
-            camera,
-            span_seed,
-            maps,
-            k_seed,
-            ends_clicked,
-            sigma,
-            k_per_px,
-            jnp.asarray(sigma_map_px, jnp.float64),
-            n_pts,
-        )
-        iters.append(int(out.steps))
-        codes.append(_result_name(out.result))
-        return out
-
-    # 3. refine on the reduced map.
-    out = run(coarse, span, jnp.asarray(k_grid[best]), n_coarse, COARSE_SIGMA_PX * f)
-    fitness_seed_coarse = float(out.fitness_seed)
-    if rival >= RIVAL_RATIO:
-        # A strong second peak of the grid. With ends clicked a few px off, the
-        # grid often has two peaks that fit either half of the same wire:
-        # refine the rival too, and keep it as a rival only if it converges to
-        # a different curve (> 2 reduced px RMS away).
-        alt = run(coarse, span, jnp.asarray(k_grid[rival_idx]), n_coarse, COARSE_SIGMA_PX * f)
-        a_span = eqx.tree_at(lambda s: s.ends_px, span, alt.ends_px)
-        b_span = eqx.tree_at(lambda s: s.ends_px, span, out.ends_px)
-        ca = np.asarray(span_curve(model, camera, a_span, alt.k, n_coarse))
-        cb = np.asarray(span_curve(model, camera, b_span, out.k, n_coarse))
-        apart_px = float(np.sqrt(np.mean(np.sum((ca - cb) ** 2, axis=1))))
-        if apart_px <= 2.0 * f:
-            rival = 0.0
-        else:
-            if float(alt.fitness) > float(out.fitness):
-                out, alt = alt, out
-            rival = float(alt.fitness) / max(float(out.fitness), 1e-12)
-    timings["coarse_refine"] = time.perf_counter() - tick - sum(timings.values())
-
-    # 4. full-resolution band: BFGS on the 2 px map. The 1.2 px map for the
-    # stations covers the same tiles, so it is built meanwhile in a thread
-    # (OpenCV and XLA both release the GIL).
-    seed_span = eqx.tree_at(lambda s: s.ends_px, span, out.ends_px)
-    seed_curve = np.asarray(span_curve(model, camera, seed_span, out.k, n))
-    band = 2.0 * f + 10.0
-    keys = ev.tiles_near_points(seed_curve, band, (H, W))
-    ny, nx = -(-H // ev.TILE_PX), -(-W // ev.TILE_PX)
-    min_slots = 4 * (nx + ny)
-
-    def band_map(s_px):
-        t0 = time.perf_counter()
-        tm = ev.build_tiled_map(
-            gray,
-            keys,
-            partial(ev.ridge_response, sigma_px=s_px),
-            ev.ridge_margin_px(s_px),
-            min_slots=min_slots,
-        )
-        return tm, time.perf_counter() - t0
-
+    # 4. full-resolution maps; the seed refined on the 2 px map.
+    t0 = time.perf_counter()
+    band_map = _fine_maps(p, seed_curves, reach)
+    n_fine = n_samples_for(W, H, FINE_SPACING_PX)
     with ThreadPoolExecutor(max_workers=1) as pool:
         station_job = pool.submit(band_map, STATION_SIGMA_PX)
-        n_fine = n_samples_for(W, H, FINE_SPACING_PX)
+        k_s, e_s = seed.k, seed.ends_px
         for s_px in FINE_SIGMAS_PX:
-            tm, timings[f"fine_evidence_{s_px:g}px"] = band_map(s_px)
+            tm, p.timings[f"fine_evidence_{s_px:g}px"] = band_map(s_px)
             t0 = time.perf_counter()
-            out = run(tiled_maps(tm), seed_span, out.k, n_fine, s_px)
-            seed_span = eqx.tree_at(lambda s: s.ends_px, span, out.ends_px)
-            timings[f"fine_refine_{s_px:g}px"] = time.perf_counter() - t0
-
-        # 5. wire points on the finest map, then the least-squares polish
-        # (twice: the second pass drops stations beyond 3 robust sigmas).
-        t0 = time.perf_counter()
+            out = p.bfgs(tiled_maps(tm), k_s, e_s, n_fine, s_px)
+            k_s, e_s = float(out.k), np.asarray(out.ends_px)
+            t0 = p.lap(f"fine_refine_{s_px:g}px", t0)
         tm, spent = station_job.result()
     fine = tiled_maps(tm)
-    timings[f"fine_evidence_{STATION_SIGMA_PX:g}px (waited)"] = time.perf_counter() - t0
-    timings[f"fine_evidence_{STATION_SIGMA_PX:g}px (thread)"] = spent
-    t0 = time.perf_counter()
-    k_fit, ends_fit = out.k, out.ends_px
-    curve = np.asarray(span_curve(model, camera, seed_span, k_fit, n))
-    J_before_polish = float(_fitness_jit(fine, jnp.asarray(curve)))
-    stations = analyse_stations(fine, curve)
-    polish_info = {"applied": False}
-    if stations.supported.sum() >= 10:
-        tw, wp, nr, w = wire_points(stations)
-        sig = max(float(stations.residual_rms_px), 0.05)
-        k_p, e_p = k_fit, ends_fit
-        for _ in range(2):
-            k_p, e_p, r, steps, res = polish(
-                model,
-                camera,
-                eqx.tree_at(lambda s: s.ends_px, span, e_p),
-                k_p,
-                ends_clicked,
-                sigma,
-                jnp.asarray(tw),
-                jnp.asarray(wp),
-                jnp.asarray(nr),
-                jnp.asarray(w),
-                jnp.asarray(sig),
-            )
-            rw = np.asarray(r)[: len(w)] * sig
-            used = w > 0
-            mad = 1.4826 * np.median(np.abs(rw[used])) + 1e-3
-            w = np.where(np.abs(rw) <= 3.0 * mad, w, 0.0)
-            sig = max(float(np.sqrt(np.sum(w * rw**2) / max(w.sum() - 5, 1))), 0.05)
-        iters.append(int(steps))
-        codes.append(_result_name(res))
-        p_span = eqx.tree_at(lambda s: s.ends_px, span, e_p)
-        p_curve = np.asarray(span_curve(model, camera, p_span, k_p, n))
-        J_p = float(_fitness_jit(fine, jnp.asarray(p_curve)))
-        bound_ok = bool(
-            np.all(
-                np.abs(np.asarray(e_p) - np.asarray(ends_clicked))
-                <= END_BOUND_SIGMAS * click_sigma_px
-            )
-        )
-        # Keep the polish unless it clearly loses evidence or leaves the click bound.
-        if J_p >= 0.98 * J_before_polish and bound_ok and float(k_p) >= 0:
-            k_fit, ends_fit, curve, seed_span = k_p, e_p, p_curve, p_span
-            stations = analyse_stations(fine, curve)
-            polish_info = {"applied": True}
-        polish_info |= {
-            "fitness_before": J_before_polish,
-            "fitness_after": J_p,
-            "wire_points": int(w.sum()),
-            "wire_sigma_px": sig,
-        }
-    timings["polish"] = time.perf_counter() - t0
+    t0 = p.lap(f"fine_evidence_{STATION_SIGMA_PX:g}px (waited)", t0)
+    p.timings[f"fine_evidence_{STATION_SIGMA_PX:g}px (thread)"] = spent
+
+    # 5. hypotheses: the seed, the coarse rival, and every other ridge the
+    # sweep finds near the seed (through the clicks and through the seed's
+    # ends), each refined on the station map and polished on its own wire.
+    hyps = [_hypothesis(p, fine, k_s, e_s, "seed")]
+    starts = []
+    if seed.rival is not None:
+        starts.append((seed.rival[0], seed.rival[1], "rival"))
+    for ends in (np.asarray(span.ends_px), e_s):
+        starts += [(k, ends, "sweep") for k in _sweep_seeds(p, fine, k_s, ends, reach)]
+    for k, ends, source in starts:
+        if any(curves_apart_px(p.curve(k, ends), h.curve_px) < 0.5 for h in hyps):
+            continue  # starts on a curve already refined
+        out = p.bfgs(fine, k, ends, n_fine, STATION_SIGMA_PX)
+        hyps.append(_hypothesis(p, fine, float(out.k), np.asarray(out.ends_px), source))
+    # The thresholds' unit: the narrowest wire profile any hypothesis finds
+    # (a curve between two merged wires sees both, and only ever a wider one).
+    widths = [wire_lsf_width(gray, h.stations) for h in hyps]
+    widths = [w for w in widths if np.isfinite(w)]
+    lsf = float(np.clip(min(widths), 0.5, 8.0)) if widths else DEFAULT_WIDTH_PX
+    hyps = [
+        dataclasses.replace(h, stations=analyse_stations(fine, h.curve_px, width_px=lsf))
+        for h in hyps
+    ]
+    t0 = p.lap("hypotheses", t0)
+    hyps = distinct(hyps)
+    choice = choose(hyps)
+    win = hyps[choice.index]
+    p.lap("choice", t0)
+
     t0 = time.perf_counter()
     # "Before" = the grid's best curve through the clicked ends, on the same map
     # as "after", so the two numbers compare.
-    grid_seed = span_curve(model, camera, span, jnp.asarray(k_grid[best]), n)
-    J_seed_fine = float(_fitness_jit(fine, grid_seed))
-    J_final = float(_fitness_jit(fine, jnp.asarray(curve)))
+    grid_seed = span_curve(model, camera, span, jnp.asarray(seed.grid_k[seed.grid_best]), p.n)
     summary = {
-        k: float(v)
-        for k, v in span_summary(
-            model, camera, seed_span.ends_px, span.ranges_m, k_fit, span.roll_deg, span.pitch_deg
+        key: float(v)
+        for key, v in span_summary(
+            model,
+            camera,
+            jnp.asarray(win.ends_px),
+            span.ranges_m,
+            win.k,
+            span.roll_deg,
+            span.pitch_deg,
         ).items()
     }
-    timings["stations"] = time.perf_counter() - t0
+    p.lap("stations", t0)
     return RefineFit(
         model=model,
-        k=float(k_fit),
-        ends_px=np.asarray(ends_fit),
-        curve_px=curve,
-        fitness=J_final,
-        fitness_seed=float(J_seed_fine),
-        grid_ratio=ratios,
-        grid_fitness=J,
-        grid_best=best,
-        rival_share=rival,
-        iterations=iters,
-        solver_results=codes,
-        stations=stations,
-        summary=summary | {"coarse_fitness_seed": fitness_seed_coarse, "reduction": f},
-        polish=polish_info,
+        k=win.k,
+        ends_px=win.ends_px,
+        curve_px=win.curve_px,
+        fitness=win.fitness,
+        fitness_seed=float(_fitness_jit(fine, grid_seed)),
+        grid_ratio=seed.grid_ratio,
+        grid_fitness=seed.grid_fitness,
+        grid_best=seed.grid_best,
+        rival_share=seed.rival_share,
+        iterations=p.iterations,
+        solver_results=p.codes,
+        stations=win.stations,
+        summary=summary | {"coarse_fitness_seed": seed.fitness_seed_coarse, "reduction": float(f)},
+        polish=win.polish,
         evidence_px=tm.covered_px,
-        timings_s=timings,
+        timings_s=p.timings,
         fine_maps=fine,
+        hypotheses=hyps,
+        choice=choice,
     )
 
 

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -54,7 +55,9 @@ def _sag_point(curve: np.ndarray, ends: np.ndarray) -> int:
 
 def _title(m) -> str:
     if m.status != "ok":
-        return f"{m.status}: {m.message}"
+        # A refusal's message is a paragraph (where, what to check): wrap it
+        # to the figure's width instead of letting it run off the picture.
+        return textwrap.fill(f"{m.status}: {m.message}", width=110)
     s = f"sag {m.sag_m:.3f} m"
     if m.interval_95_m:
         s += f"   95 % interval {m.interval_95_m[0]:.3f}-{m.interval_95_m[1]:.3f} m"

@@ -60,8 +60,13 @@ def test_refinement_never_lowers_seed_fitness_and_reports_solver():
     m = sagjax.measure(rec, image=img)
     d = m.diagnostics
     assert m.fitness >= d["fitness_seed"]
-    assert len(d["iterations"]) == 3 and all(i > 0 for i in d["iterations"])
+    # One entry per solver run: coarse BFGS, 2 px BFGS, then per hypothesis
+    # its BFGS (the seed's was the 2 px one) and its polish.
+    n_h = len(d["hypotheses"])
+    assert len(d["iterations"]) >= 3 and all(i > 0 for i in d["iterations"])
+    assert len(d["solver_results"]) == len(d["iterations"])
     assert all(isinstance(r, str) for r in d["solver_results"])
+    assert n_h >= 1
     # Ends may slide, but never beyond the tanh bound of 3 click sigmas.
     assert np.all(np.abs(m.ends_px - m.ends_px_clicked) <= 3 * rec["click_sigma_px"] + 1e-9)
 

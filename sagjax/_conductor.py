@@ -1,0 +1,260 @@
+"""Which conductor: competing curve hypotheses and the rule that picks one.
+
+Several conductors often run within a few pixels of each other (phases on a
+crossarm photographed broadside, a neutral below them): they are separated
+only by perspective and by a few per cent of sag, so their image curves touch
+or cross. The ridge evidence alone cannot say which one the crew meant; the
+clicked ends can. The rule, in order:
+
+1. **Wire-like** hypotheses: the curve lies on a ridge along at least
+   `MIN_SUPPORT` of its segments (`_refine.analyse_stations`).
+2. **The clicks decide** among them. Each hypothesis has an end chi-square,
+   sum over both ends of (|end - click| / click sigma)^2: where the wires
+   touch, the catenary through the clicked ends is what tells them apart.
+   Its log-odds against the best is half the chi-square difference; a
+   hypothesis within `CLICK_MARGIN` of the best cannot be excluded, so two or
+   more such distinct curves are `ambiguous` (each candidate's sag is kept).
+   A fainter curve (seen along 20-60 % of its length) that fits the clicks
+   clearly better than the winner also makes the answer ambiguous: the
+   winner may be a stronger neighbour.
+3. **The winner's own checks**, in units of the ridge width (blur, wire width
+   and map scale together) rather than absolute pixels: no segment where the
+   curve runs beside a ridge instead of on it, wire-point scatter below
+   `MAX_SCATTER_WIDTHS`, and no end that had to slide more than
+   `MAX_END_SLIDE_SIGMAS` click sigmas (a slide that far is onto another
+   conductor or off the clicked attachment).
+
+The continuous confidence is the winner's share of the click likelihood among
+the wire-like hypotheses, exp(-chi2/2) normalised: 1 for a lone wire, ~0.5
+for two indistinguishable ones. It is reported whatever the status.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _result as R
+
+MIN_SUPPORT = 0.6  # share of segments with the curve on a ridge
+NO_EVIDENCE_SUPPORT = 0.2
+# A partly seen curve that fits the clicks clearly better than the winner
+# doubts it from this support on (below it, clutter near the clicks would).
+FAINTER_SUPPORT = 0.4
+# Log-odds (natural) by which the clicks must prefer the winner over any other
+# wire-like curve: e^2 ~ 7 : 1. Chosen on the first scene family (seed 0).
+CLICK_MARGIN = 2.0
+MAX_SCATTER_WIDTHS = 0.5  # wire-point RMS about the curve / ridge width
+MAX_BESIDE_SEGMENTS = (
+    1  # an isolated one is clutter where the wire is hidden; a run is a wrong curve
+)
+# The refinement bounds each end to 3 click sigmas (`_refine.END_BOUND_SIGMAS`):
+# an end pinned at that bound wanted to go further.
+MAX_END_SLIDE_SIGMAS = 2.9
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    """One refined candidate curve (all pixels full-resolution)."""
+
+    k: float
+    ends_px: np.ndarray  # (2, 2) refined ends
+    curve_px: np.ndarray  # (N, 2)
+    fitness: float  # mean ridge along the curve, station map
+    stations: object  # _refine.StationReport
+    polish: dict
+    end_shift_sigmas: np.ndarray  # (2,) |end - click| / click sigma
+    source: str  # "seed", "sweep" or "rival": where it started
+    sag_m: float = float("nan")
+
+    @property
+    def end_chi2(self) -> float:
+        return float(np.sum(self.end_shift_sigmas**2))
+
+    @property
+    def support(self) -> float:
+        return float(self.stations.support_fraction)
+
+    def as_dict(self) -> dict:
+        st = self.stations
+        return {
+            "sag_m": self.sag_m,
+            "k": self.k,
+            "ends_px": np.asarray(self.ends_px).tolist(),
+            "end_shift_sigmas": np.asarray(self.end_shift_sigmas).tolist(),
+            "end_chi2": self.end_chi2,
+            "fitness": self.fitness,
+            "support_fraction": st.support_fraction,
+            "beside_segments": int(np.sum(st.segments == -1)),
+            "wire_residual_rms_px": st.residual_rms_px,
+            "lsf_std_px": st.lsf_std_px,
+            "source": self.source,
+        }
+
+
+@dataclass(frozen=True)
+class Choice:
+    """The decision: the winner's index, a status and a machine-readable reason."""
+
+    index: int
+    status: str
+    reason: (
+        str  # "", "no_wire", "partial", "rival", "fainter_rival", "beside", "scatter", "end_slid"
+    )
+    confidence: float
+    competitors: list[int] = field(default_factory=list)  # indices that could not be excluded
+    detail: dict = field(default_factory=dict)
+
+
+def curves_apart_px(a: np.ndarray, b: np.ndarray, n: int = 400) -> float:
+    """RMS distance from curve a to curve b as point sets (point to segment),
+    middle 90 % of a: two curves along the same wire whose ends slid
+    differently along it are 0 apart."""
+    a = _resample(a, n)
+    b = _resample(b, n)
+    a = a[int(0.05 * n) : int(0.95 * n)]
+    # Nearest vertex of b, then the distance to the two segments beside it.
+    j = np.argmin(np.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=2), axis=1)
+    best = np.full(len(a), np.inf)
+    for j0 in (j - 1, j):
+        j0 = np.clip(j0, 0, n - 2)
+        p, q = b[j0], b[j0 + 1]
+        d = q - p
+        s = np.clip(np.sum((a - p) * d, axis=1) / np.maximum(np.sum(d * d, axis=1), 1e-12), 0, 1)
+        best = np.minimum(best, np.linalg.norm(a - (p + s[:, None] * d), axis=1))
+    return float(np.sqrt(np.mean(best**2)))
+
+
+def _resample(c: np.ndarray, n: int) -> np.ndarray:
+    c = np.asarray(c, np.float64)
+    idx = np.linspace(0, len(c) - 1, n)
+    i0 = np.minimum(idx.astype(int), len(c) - 2)
+    f = (idx - i0)[:, None]
+    return c[i0] * (1 - f) + c[i0 + 1] * f
+
+
+def distinct(hyps: list[Hypothesis], same_widths: float = 0.5) -> list[Hypothesis]:
+    """Drop hypotheses that converged onto the same curve as a better one
+    (closer than `same_widths` ridge widths RMS; the better fits the clicks
+    better, ties broken by evidence)."""
+    order = sorted(range(len(hyps)), key=lambda i: (round(hyps[i].end_chi2, 6), -hyps[i].fitness))
+    kept: list[Hypothesis] = []
+    for i in order:
+        h = hyps[i]
+        w = max(h.stations.lsf_std_px, 0.5)
+        if all(curves_apart_px(h.curve_px, g.curve_px) > same_widths * w for g in kept):
+            kept.append(h)
+    return kept
+
+
+def segment_runs(mask: np.ndarray) -> list[tuple[float, float]]:
+    """Contiguous runs of True segments as (start, end) fractions of the curve."""
+    n = len(mask)
+    runs, i = [], 0
+    while i < n:
+        if mask[i]:
+            j = i
+            while j + 1 < n and mask[j + 1]:
+                j += 1
+            runs.append((i / n, (j + 1) / n))
+            i = j + 1
+        else:
+            i += 1
+    return runs
+
+
+def own_checks(h: Hypothesis) -> tuple[str, str, dict]:
+    """(status, reason, detail) of one hypothesis judged on its own."""
+    st = h.stations
+    detail = {"segments": st.segments.tolist()}
+    if st.support_fraction < NO_EVIDENCE_SUPPORT:
+        return R.NO_EVIDENCE, "no_wire", detail
+    if st.support_fraction < MIN_SUPPORT:
+        detail["unsupported_runs"] = segment_runs(st.segments != 1)
+        return R.WEAK_EVIDENCE, "partial", detail
+    beside = st.segments == -1
+    if beside.sum() > MAX_BESIDE_SEGMENTS:
+        detail["beside_runs"] = segment_runs(beside)
+        detail["beside_offsets_px"] = st.segment_offset_px[beside].tolist()
+        return R.AMBIGUOUS, "beside", detail
+    w = st.lsf_std_px
+    if np.isfinite(st.residual_rms_px) and st.residual_rms_px > MAX_SCATTER_WIDTHS * w:
+        detail["scatter_limit_px"] = MAX_SCATTER_WIDTHS * w
+        return R.AMBIGUOUS, "scatter", detail
+    slid = np.flatnonzero(h.end_shift_sigmas > MAX_END_SLIDE_SIGMAS)
+    if len(slid):
+        detail["slid_ends"] = (slid + 1).tolist()
+        return R.AMBIGUOUS, "end_slid", detail
+    return R.OK, "", detail
+
+
+def wire_like(h: Hypothesis) -> bool:
+    """On a wire along its length: enough support, never beside a visible
+    ridge, wire points tight about it (the end-slide check is the clicks')."""
+    status, reason, _ = own_checks(h)
+    return status == R.OK or reason == "end_slid"
+
+
+def competes(h: Hypothesis) -> bool:
+    """A curve that may be the conductor: wire-like, or on a ridge all along
+    but with loose wire points (a real wire biased by a neighbour at the
+    blur scale is exactly that)."""
+    return wire_like(h) or own_checks(h)[1] == "scatter"
+
+
+def scatter_log_odds(h: Hypothesis, ref: Hypothesis) -> float:
+    """How much worse h's wire points fit than ref's, as a log-likelihood
+    ratio of Gaussian residuals with N_SEGMENTS effective points (stations
+    within a segment are correlated along the wire, so counting them all
+    would overstate it)."""
+    s_h, s_r = h.stations.residual_rms_px, ref.stations.residual_rms_px
+    if not (np.isfinite(s_h) and np.isfinite(s_r)) or s_r <= 0:
+        return 0.0
+    return float(len(h.stations.segments) * np.log(max(s_h / s_r, 1e-9)))
+
+
+def choose(hyps: list[Hypothesis]) -> Choice:
+    """Apply the module's rule to distinct hypotheses (see `distinct`)."""
+    if not hyps:
+        raise ValueError("choose() needs at least one hypothesis")
+    chi2 = np.array([h.end_chi2 for h in hyps])
+    support = np.array([h.support for h in hyps])
+    fitness = np.array([h.fitness for h in hyps])
+    comp = np.flatnonzero([competes(h) for h in hyps])
+    if len(comp) == 0:
+        # No curve is on a wire along its length: report the best-evidenced
+        # one (most support, then fitness), refused by its own checks.
+        i = int(np.lexsort((-fitness, -support))[0])
+        status, reason, detail = own_checks(hyps[i])
+        return Choice(i, status, reason, 0.0, [], detail)
+    best = int(comp[np.argmin(chi2[comp])])
+    win = hyps[best]
+    log_odds = 0.5 * (chi2 - chi2[best])
+    # A competitor is excluded by the clicks, or (when its own wire points
+    # are loose and the winner's are not) by the evidence.
+    excl = {
+        int(j): max(
+            log_odds[j],
+            scatter_log_odds(hyps[j], win) if not wire_like(hyps[j]) and wire_like(win) else 0.0,
+        )
+        for j in comp
+        if j != best
+    }
+    confidence = float(1.0 / (1.0 + sum(np.exp(-v) for v in excl.values())))
+    rivals = [j for j, v in excl.items() if v < CLICK_MARGIN]
+    fainter = [
+        int(j)
+        for j in range(len(hyps))
+        if FAINTER_SUPPORT <= support[j] < MIN_SUPPORT
+        and -log_odds[j] >= CLICK_MARGIN
+        and not np.any(hyps[j].stations.segments == -1)  # unseen, never beside a wire
+    ]
+    status, reason, detail = own_checks(win)
+    detail["log_odds"] = log_odds.tolist()
+    detail["exclusion_log_odds"] = excl
+    if status == R.OK and rivals:
+        return Choice(best, R.AMBIGUOUS, "rival", confidence, rivals, detail)
+    if status == R.OK and fainter:
+        return Choice(best, R.AMBIGUOUS, "fainter_rival", confidence, fainter, detail)
+    return Choice(best, status, reason, confidence, rivals, detail)

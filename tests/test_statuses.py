@@ -1,0 +1,263 @@
+"""Every status the refine method can return, each from a scene built to
+produce it, and each check shown to be what produces it: with that check
+switched off (its threshold monkeypatched away) the same scene gets another
+status.
+
+The scenes are drawn here, not by `sagjax.synth`, so each defect is exactly
+the one named: wires are rendered along curves given in pixels (a Gaussian
+line-spread function, sky gradient, sensor noise), with the curve of a known
+catenary through the record's ends computed by the package's own projection.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import sagjax
+from sagjax import _conductor as C
+from sagjax import _result as R
+from sagjax._camera import camera_from_dict
+from sagjax._geometry import image_curve_px, k_from_sag_ratio, span_summary
+
+W, H = 1200, 800
+CAMERA = {"fx": 1000.0, "fy": 1000.0, "cx": 599.5, "cy": 399.5, "width": W, "height": H}
+ENDS = np.array([[150.0, 300.0], [1050.0, 320.0]])
+RANGES = np.array([30.0, 30.5])
+RATIO = 0.04  # sag / span
+
+
+def record(**kw) -> dict:
+    rec = {
+        "image": "scene.png",
+        "camera": dict(CAMERA),
+        "ends_px": ENDS.tolist(),
+        "ranges_m": RANGES.tolist(),
+        "click_sigma_px": 2.0,
+    }
+    rec.update(kw)
+    return rec
+
+
+@functools.cache
+def _curve(ratio: float, ends_key: tuple, n: int = 4000) -> np.ndarray:
+    ends = np.asarray(ends_key).reshape(2, 2)
+    with jax.enable_x64(True):
+        cam = camera_from_dict(CAMERA)
+        s = span_summary("catenary", cam, jnp.asarray(ends), jnp.asarray(RANGES), 0.0)
+        q = float(s["height_difference_m"] / s["span_m"])
+        k = k_from_sag_ratio("catenary", np.array([ratio]), q)[0]
+        t = jnp.linspace(0.0, 1.0, n)
+        return np.asarray(
+            image_curve_px("catenary", cam, jnp.asarray(ends), jnp.asarray(RANGES), k, t)
+        )
+
+
+def wire_curve(ratio: float = RATIO, ends: np.ndarray = ENDS) -> np.ndarray:
+    return _curve(float(ratio), tuple(np.asarray(ends, float).ravel()))
+
+
+def normals(curve: np.ndarray) -> np.ndarray:
+    d = np.gradient(curve, axis=0)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return np.stack([-d[:, 1], d[:, 0]], axis=1)
+
+
+def draw(curves, visible=None, contrast=60.0, lsf_px=1.0, noise=2.0, seed=0) -> np.ndarray:
+    """Sky (a gentle gradient) with dark wires along `curves` (each N x 2 px);
+    `visible[i]` a bool mask per curve point (occlusion)."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+    img = 200.0 - 20.0 * yy / H + 5.0 * xx / W
+    dark = np.zeros((H, W), np.float32)
+    for i, c in enumerate(curves):
+        c = np.asarray(c)
+        vis = np.ones(len(c), bool) if visible is None or visible[i] is None else visible[i]
+        # Splat each visible curve point as a Gaussian across the line (points
+        # ~0.25 px apart, so the sum is a smooth line of unit integral per px).
+        for (x, y), v in zip(c, vis, strict=True):
+            if not v:
+                continue
+            x0, y0 = int(round(x)), int(round(y))
+            if not (3 <= x0 < W - 3 and 3 <= y0 < H - 3):
+                continue
+            sx, sy = np.arange(x0 - 3, x0 + 4), np.arange(y0 - 3, y0 + 4)
+            g = np.exp(-0.5 * (((sx[None, :] - x) ** 2 + (sy[:, None] - y) ** 2) / lsf_px**2))
+            dark[y0 - 3 : y0 + 4, x0 - 3 : x0 + 4] += g
+    if curves:
+        step = np.median(np.linalg.norm(np.diff(np.asarray(curves[0]), axis=0), axis=1))
+        dark *= step / (2 * np.pi * lsf_px**2) * np.sqrt(2 * np.pi) * lsf_px
+    img = img - contrast * dark + rng.normal(0.0, noise, (H, W))
+    return np.clip(img, 0, 255).astype(np.float32)
+
+
+def measure(img, **kw):
+    rec = kw.pop("rec", None) or record()
+    return sagjax.measure(rec, image=img, **kw)
+
+
+@functools.cache
+def scene(name: str) -> tuple[np.ndarray, dict]:
+    """(image, record) of each named defect."""
+    c = wire_curve()
+    if name == "clean":
+        return draw([c]), record()
+    if name == "blank":
+        return draw([]), record()
+    if name == "occluded":
+        t = np.linspace(0, 1, len(c))
+        return draw([c], visible=[(t < 0.3) | (t > 0.85)]), record()
+    if name == "two_wires":
+        # A second conductor through the same attachment points (within the
+        # click noise) with 15 % more sag: 5 px apart at mid-span. The clicks
+        # cannot say which one is meant.
+        ends2 = ENDS + np.array([[0.0, 0.6], [0.0, 0.6]])
+        return draw([c, wire_curve(RATIO * 1.15, ends2)]), record()
+    if name == "bump":
+        # A wire that leaves the catenary over 15 % of the span by 4 px (a
+        # marker ball, a spacer, a wrong model): the curve runs beside it there.
+        t = np.linspace(0, 1, len(c))
+        bump = 4.0 * np.clip(1 - np.abs(t - 0.55) / 0.09, 0, 1) ** 0.5
+        return draw([c + bump[:, None] * normals(c)]), record()
+    if name == "wiggle":
+        # Wire points that scatter about any smooth curve (a wire too poorly
+        # resolved to locate: +-1.3 px of short-wavelength jitter).
+        t = np.linspace(0, 1, len(c))
+        wig = 1.3 * np.sin(2 * np.pi * 45 * t)
+        return draw([c + wig[:, None] * normals(c)]), record()
+    if name == "end_off":
+        # The wire attaches 3.6 click sigmas below the click at end 1 (the
+        # click is on the insulator cap, or on another conductor's insulator).
+        ends = ENDS + np.array([[0.0, 3.6], [0.0, 0.0]])
+        return draw([wire_curve(RATIO, ends)]), record(click_sigma_px=1.0)
+    if name == "short":
+        return draw([c]), record(ends_px=[[500.0, 300.0], [580.0, 302.0]])
+    raise KeyError(name)
+
+
+def test_clean_wire_is_ok_and_on_the_wire():
+    img, rec = scene("clean")
+    m = measure(img, rec=rec)
+    assert m.status == R.OK, m.message
+    assert abs(m.sag_m / m.diagnostics["candidate_sag_m"] - 1) < 1e-12
+    assert m.diagnostics["confidence"] > 0.9
+    assert m.diagnostics["lsf_std_px"] == pytest.approx(1.0, rel=0.35)
+
+
+# (scene, status, reason, the threshold that switches the check off)
+CASES = [
+    ("blank", R.NO_EVIDENCE, "no_wire", ("NO_EVIDENCE_SUPPORT", -1.0)),
+    ("occluded", R.WEAK_EVIDENCE, "partial", ("MIN_SUPPORT", 0.0)),
+    ("two_wires", R.AMBIGUOUS, "rival", ("CLICK_MARGIN", -1.0)),
+    ("bump", R.AMBIGUOUS, "beside", ("MAX_BESIDE_SEGMENTS", 99)),
+    ("wiggle", R.AMBIGUOUS, "scatter", ("MAX_SCATTER_WIDTHS", 99.0)),
+    ("end_off", R.AMBIGUOUS, "end_slid", ("MAX_END_SLIDE_SIGMAS", 99.0)),
+]
+
+
+@pytest.mark.parametrize("name,status,reason,off", CASES, ids=[c[0] for c in CASES])
+def test_each_refusal_is_produced_and_needs_its_check(name, status, reason, off, monkeypatch):
+    img, rec = scene(name)
+    m = measure(img, rec=rec)
+    assert (m.status, m.diagnostics["choice_reason"]) == (status, reason), m.message
+    assert m.sag_m is None and np.isfinite(m.diagnostics["candidate_sag_m"])
+    assert m.message and "refined" not in m.message
+    # The same photo with that one check switched off: not this refusal.
+    monkeypatch.setattr(C, off[0], off[1])
+    m_off = measure(img, rec=rec)
+    assert (m_off.status, m_off.diagnostics["choice_reason"]) != (status, reason)
+
+
+def test_partial_evidence_says_where_the_wire_is_missing():
+    img, rec = scene("occluded")
+    m = measure(img, rec=rec)
+    # The gap is t = 0.3-0.85 of the span: x ~ 420-915 px.
+    assert "not seen at x" in m.message
+    xs = [int(v) for v in m.message.split("not seen at x ")[1].split(" px")[0].split("-")]
+    assert 330 <= xs[0] <= 500 and 830 <= xs[1] <= 1000, m.message
+
+
+def test_rival_conductors_keep_both_candidate_sags():
+    img, rec = scene("two_wires")
+    m = measure(img, rec=rec)
+    drawn = [wire_curve(), wire_curve(RATIO * 1.15, ENDS + np.array([[0.0, 0.6], [0.0, 0.6]]))]
+    rivals = [m.fit.hypotheses[j] for j in [m.fit.choice.index, *m.fit.choice.competitors]]
+    # One candidate on each drawn wire, and each named in the message.
+    for c in drawn:
+        near = [h for h in rivals if C.curves_apart_px(h.curve_px, c) < 0.6]
+        assert len(near) == 1
+        assert f"{near[0].sag_m:.3f} m" in m.message
+    assert 0.3 < m.diagnostics["confidence"] < 0.8
+
+
+def test_span_too_short():
+    img, rec = scene("short")
+    m = measure(img, rec=rec)
+    assert m.status == R.TOO_SHORT and m.sag_m is None
+
+
+def test_at_grid_edge():
+    img, rec = scene("clean")
+    m = measure(img, rec=rec, grid_ratio=np.linspace(0.0, 0.9 * RATIO, 21))
+    assert m.status == R.AT_GRID_EDGE, m.message
+    assert m.sag_m is None
+
+
+def test_the_right_one_of_three_conductors_by_the_clicks():
+    """Three conductors a few px apart at mid-span, attached a few px apart:
+    the clicked one is measured, whichever of the three is clicked."""
+    ends_b = ENDS + np.array([[0.0, 9.0], [0.0, 8.0]])
+    ends_c = ENDS + np.array([[0.0, -9.0], [0.0, -8.0]])
+    curves = [
+        wire_curve(RATIO, ENDS),
+        wire_curve(RATIO * 1.04, ends_b),
+        wire_curve(RATIO * 0.97, ends_c),
+    ]
+    img = draw(curves)
+    for ends, ratio in ((ENDS, RATIO), (ends_b, RATIO * 1.04), (ends_c, RATIO * 0.97)):
+        m = measure(img, rec=record(ends_px=ends.tolist()))
+        assert m.status == R.OK, m.message
+        true_sag = m.diagnostics["candidate_sag_m"]
+        assert m.diagnostics["sag_ratio"] == pytest.approx(ratio, rel=0.01), true_sag
+
+
+def test_choose_on_hand_made_hypotheses():
+    """The rule itself, without images: a fainter curve nearer the clicks doubts a clear one."""
+
+    class St:
+        def __init__(self, support, rms=0.3, beside=0):
+            self.support_fraction = support
+            self.residual_rms_px = rms
+            self.lsf_std_px = 1.0
+            self.segments = np.array(
+                [1] * int(16 * support) + [-1] * beside + [0] * (16 - int(16 * support) - beside)
+            )
+            self.segment_offset_px = np.zeros(16)
+
+    def hyp(support, shift, **kw):
+        return C.Hypothesis(
+            k=1.0,
+            ends_px=np.zeros((2, 2)),
+            curve_px=np.zeros((4, 2)),
+            fitness=1.0,
+            stations=St(support, **kw),
+            polish={},
+            end_shift_sigmas=np.asarray(shift, float),
+            source="test",
+        )
+
+    clear = hyp(1.0, [2.0, 1.5])
+    faint = hyp(0.5, [0.1, 0.1])
+    assert C.choose([clear, faint]).reason == "fainter_rival"
+    assert C.choose([clear]).status == R.OK
+    # A loose-pointed curve near the clicks competes unless its scatter excludes it.
+    loose_close = hyp(1.0, [0.2, 0.2], rms=0.6)
+    assert C.choose([clear, loose_close]).status != R.OK
+    tight = hyp(1.0, [0.5, 0.5], rms=0.3)
+    loose_far = hyp(1.0, [0.6, 0.6], rms=0.6)
+    ch = C.choose([tight, loose_far])
+    assert ch.status == R.OK and ch.index == 0
