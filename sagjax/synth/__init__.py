@@ -32,7 +32,9 @@ Modules, in the order of the data flow:
 - `random_scenes`: the first family's broad set (`random_scene_spec`,
   `broad_set`);
 - `family2`: a second scene family whose appearance differs on purpose
-  (`family2_spec`, `family2_set`, `render_family2`);
+  (`family2_spec`, `family2_set`, `render_family2`), with its layout
+  (`family2_layout`), optics and sensor (`family2_optics`) and procedural
+  scenery (`family2_scenery`);
 - `support`: `supportability`, whether the truth says a photo can support an
   answer at all (computed from the truth and the render, never the estimator).
 

@@ -19,7 +19,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .family2 import N_SEGMENTS, Family2Spec, _ProfileTable
+from .family2 import N_SEGMENTS, Family2Spec
+from .family2_optics import _ProfileTable
 
 __all__ = ["RULE", "supportability"]
 
