@@ -54,7 +54,7 @@ import optimistix as optx
 
 from . import _evidence as ev
 from ._camera import Camera
-from ._conductor import Hypothesis, choose, curves_apart_px, distinct
+from ._conductor import MIN_SUPPORT, Hypothesis, choose, curves_apart_px, distinct
 from ._geometry import image_curve_px, k_from_sag_ratio, sag_ratio, span_summary
 
 # Scales (px) of the full-resolution ridge maps, coarse to fine. 1.2 px
@@ -941,9 +941,15 @@ def fit_refine(
             continue  # starts on a curve already refined
         out = p.bfgs(fine, k, ends, n_fine, STATION_SIGMA_PX)
         hyps.append(_hypothesis(p, fine, float(out.k), np.asarray(out.ends_px), source))
-    # The thresholds' unit: the narrowest wire profile any hypothesis finds
-    # (a curve between two merged wires sees both, and only ever a wider one).
-    widths = [wire_lsf_width(gray, h.stations) for h in hyps]
+    # The thresholds' unit: the narrowest wire profile among the hypotheses
+    # that lie on a ridge along most of their length (a curve between two
+    # merged wires sees both, and only ever a wider one; a curve on noise
+    # "finds" a narrow dip, so it has no say).
+    best_support = max(h.stations.support_fraction for h in hyps)
+    on_wire = [
+        h for h in hyps if h.stations.support_fraction >= min(MIN_SUPPORT, best_support)
+    ]
+    widths = [wire_lsf_width(gray, h.stations) for h in on_wire]
     widths = [w for w in widths if np.isfinite(w)]
     lsf = float(np.clip(min(widths), 0.5, 8.0)) if widths else DEFAULT_WIDTH_PX
     hyps = [
