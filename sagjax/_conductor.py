@@ -17,16 +17,18 @@ clicked ends can. The rule, in order:
    A fainter curve (seen along 20-60 % of its length) that fits the clicks
    clearly better than the winner also makes the answer ambiguous: the
    winner may be a stronger neighbour.
-3. **The winner's own checks**, in units of the ridge width (blur, wire width
-   and map scale together) rather than absolute pixels: no segment where the
-   curve runs beside a ridge instead of on it, wire-point scatter below
-   `MAX_SCATTER_WIDTHS`, and no end that had to slide more than
+3. **The winner's own checks**, in units of the wire's line-spread std
+   measured in the photo (blur, wire width and defocus together) rather than
+   absolute pixels: at most one isolated segment where the curve runs beside
+   a ridge instead of on it, wire-point scatter below `MAX_SCATTER_WIDTHS`,
+   and no end that had to slide more than
    `MAX_END_SLIDE_SIGMAS` click sigmas (a slide that far is onto another
    conductor or off the clicked attachment).
 
-The continuous confidence is the winner's share of the click likelihood among
-the wire-like hypotheses, exp(-chi2/2) normalised: 1 for a lone wire, ~0.5
-for two indistinguishable ones. It is reported whatever the status.
+The continuous confidence is the winner's share of the likelihood among the
+competing hypotheses, exp(-log-odds) normalised (the clicks' log-odds, or
+the scatter's where that excludes a competitor): 1 for a lone wire, ~0.5 for
+two indistinguishable ones. It is reported whatever the status.
 """
 
 from __future__ import annotations
@@ -45,6 +47,11 @@ FAINTER_SUPPORT = 0.4
 # Log-odds (natural) by which the clicks must prefer the winner over any other
 # wire-like curve: e^2 ~ 7 : 1. Chosen on the first scene family (seed 0).
 CLICK_MARGIN = 2.0
+# Not a check: the half-width imbalance of the wire's mean cross-profile
+# (`Hypothesis.profile_asymmetry`) was tried as a sign of a conductor merged
+# at the blur scale. On family 1 seed 0 the two ok answers 1.04-1.06 px off
+# (neighbours ~2 px away) had 0.007 and 0.023, right answers up to 0.27: the
+# merges there are symmetric, so it separates nothing; it stays a diagnostic.
 MAX_SCATTER_WIDTHS = 0.5  # wire-point RMS about the curve / ridge width
 MAX_BESIDE_SEGMENTS = (
     1  # an isolated one is clutter where the wire is hidden; a run is a wrong curve
@@ -67,6 +74,9 @@ class Hypothesis:
     end_shift_sigmas: np.ndarray  # (2,) |end - click| / click sigma
     source: str  # "seed", "sweep" or "rival": where it started
     sag_m: float = float("nan")
+    profile_asymmetry: float = float(
+        "nan"
+    )  # of the wire's mean cross-profile (_refine.wire_profile)
 
     @property
     def end_chi2(self) -> float:
@@ -89,6 +99,7 @@ class Hypothesis:
             "beside_segments": int(np.sum(st.segments == -1)),
             "wire_residual_rms_px": st.residual_rms_px,
             "lsf_std_px": st.lsf_std_px,
+            "profile_asymmetry": self.profile_asymmetry,
             "source": self.source,
         }
 

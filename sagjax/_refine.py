@@ -27,7 +27,7 @@ Data flow (coarse to fine):
 7. The conductor choice (`_conductor.choose`): the clicks decide between the
    curves that lie on a wire along their length; the winner must win
    clearly, and its own checks are in units of the wire's line-spread std
-   measured in the photo (`wire_lsf_width`).
+   measured in the photo (`wire_profile`).
 
 The fitness is the arc-length-weighted mean of the bilinearly sampled ridge
 response along the projected curve, so curves of different image lengths
@@ -305,7 +305,7 @@ N_SEGMENTS = 16
 # Segment states (`StationReport.segments`).
 SEG_NONE, SEG_ON, SEG_BESIDE = 0, 1, -1
 # Thresholds in units of the wire's line-spread std in the photo
-# (`wire_lsf_width`: blur, wire width and defocus together), so that they mean
+# (`wire_profile`: blur, wire width and defocus together), so that they mean
 # the same at 2 and at 25 megapixels.
 ON_TOL_WIDTHS = 1.0  # a segment's ridge peak this close to the curve: the curve is on it
 BESIDE_REACH_WIDTHS = 4.0  # a ridge this close but not on the curve: the curve is beside a wire
@@ -321,24 +321,24 @@ def _local_maxima(v: np.ndarray) -> np.ndarray:
     return i
 
 
-def _peak_width(offs: np.ndarray, mean: np.ndarray, i: int, bg: float) -> float:
-    """Std (px) of the Gaussian with the same half-width at half maximum as
-    the peak at i, from both flanks (linear interpolation); NaN if a flank
-    never falls to half height within the profile."""
+def _half_widths(offs: np.ndarray, mean: np.ndarray, i: int, bg: float):
+    """(left, right) distances (px) from the peak at i to where the profile
+    falls to half its height above bg (linear interpolation); None if a flank
+    never falls that far within the profile."""
     half = bg + 0.5 * (mean[i] - bg)
     if mean[i] <= bg:
-        return float("nan")
+        return None
     hw = []
     for step in (-1, 1):
         j = i
         while 0 <= j + step < len(mean) and mean[j + step] > half:
             j += step
         if not 0 <= j + step < len(mean):
-            return float("nan")
+            return None
         a, b = mean[j], mean[j + step]
         x = offs[j] + (offs[j + step] - offs[j]) * (a - half) / max(a - b, 1e-12)
         hw.append(abs(x - offs[i]))
-    return float(np.mean(hw) / 1.1774)
+    return hw[0], hw[1]
 
 
 def _segments(offs, prof, t_frac, snr_min, width_px):
@@ -458,15 +458,19 @@ def analyse_stations(
     )
 
 
-def wire_lsf_width(gray: np.ndarray, stations: StationReport) -> float:
-    """Std (px) of the wire's line-spread function in the photo itself: the
-    mean gray-level profile across the supported stations, each centred on its
-    sub-pixel peak, measured by its half-width at half depth (robust to a
-    neighbour beyond ~2 std). Blur, wire width and defocus together: the unit
-    of the refusal thresholds. NaN with fewer than 10 wire points."""
+def wire_profile(gray: np.ndarray, stations: StationReport) -> tuple[float, float]:
+    """(std, asymmetry) of the wire's line-spread function in the photo itself:
+    the mean gray-level profile across the supported stations, each centred
+    on its sub-pixel peak. The std (px) comes from the half-width at half
+    depth (robust to a neighbour beyond ~2 std): blur, wire width and defocus
+    together, the unit of the refusal thresholds. The asymmetry is
+    |w_left - w_right| / (w_left + w_right) of the two half-widths: ~0 for a
+    lone wire, large where another conductor merges with it on one side at
+    the blur scale (the peak then sits between two wires, or on the flank of
+    the pair). NaNs with fewer than 10 wire points."""
     ok = stations.supported & np.isfinite(stations.offsets_px)
     if ok.sum() < 10:
-        return float("nan")
+        return float("nan"), float("nan")
     u = np.arange(-6.0, 6.0 + 1e-9, 0.25)
     centre = stations.points_px[ok] + stations.offsets_px[ok, None] * stations.normals[ok]
     q = centre[:, None, :] + u[None, :, None] * stations.normals[ok][:, None, :]
@@ -479,7 +483,11 @@ def wire_lsf_width(gray: np.ndarray, stations: StationReport) -> float:
     if dip[i0] < 0:  # dark wire: measure the depth
         dip = -dip
     i = i0 + int(np.argmax(dip[i0 - 2 : i0 + 3])) - 2
-    return _peak_width(u, dip, i, 0.0)
+    hw = _half_widths(u, dip, i, 0.0)
+    if hw is None:
+        return float("nan"), float("nan")
+    left, right = hw
+    return float((left + right) / 2 / 1.1774), float(abs(left - right) / max(left + right, 1e-9))
 
 
 def wire_points(stations: StationReport, max_n: int = MAX_STATIONS):
@@ -946,14 +954,16 @@ def fit_refine(
     # merged wires sees both, and only ever a wider one; a curve on noise
     # "finds" a narrow dip, so it has no say).
     best_support = max(h.stations.support_fraction for h in hyps)
-    on_wire = [
-        h for h in hyps if h.stations.support_fraction >= min(MIN_SUPPORT, best_support)
-    ]
-    widths = [wire_lsf_width(gray, h.stations) for h in on_wire]
+    on_wire = [h for h in hyps if h.stations.support_fraction >= min(MIN_SUPPORT, best_support)]
+    widths = [wire_profile(gray, h.stations)[0] for h in on_wire]
     widths = [w for w in widths if np.isfinite(w)]
     lsf = float(np.clip(min(widths), 0.5, 8.0)) if widths else DEFAULT_WIDTH_PX
     hyps = [
-        dataclasses.replace(h, stations=analyse_stations(fine, h.curve_px, width_px=lsf))
+        dataclasses.replace(
+            h,
+            stations=analyse_stations(fine, h.curve_px, width_px=lsf),
+            profile_asymmetry=wire_profile(gray, h.stations)[1],
+        )
         for h in hyps
     ]
     t0 = p.lap("hypotheses", t0)

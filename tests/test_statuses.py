@@ -74,6 +74,7 @@ def draw(curves, visible=None, contrast=60.0, lsf_px=1.0, noise=2.0, seed=0) -> 
     yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
     img = 200.0 - 20.0 * yy / H + 5.0 * xx / W
     dark = np.zeros((H, W), np.float32)
+    contrasts = np.broadcast_to(np.asarray(contrast, float), (len(curves),))
     for i, c in enumerate(curves):
         c = np.asarray(c)
         vis = np.ones(len(c), bool) if visible is None or visible[i] is None else visible[i]
@@ -87,11 +88,11 @@ def draw(curves, visible=None, contrast=60.0, lsf_px=1.0, noise=2.0, seed=0) -> 
                 continue
             sx, sy = np.arange(x0 - 3, x0 + 4), np.arange(y0 - 3, y0 + 4)
             g = np.exp(-0.5 * (((sx[None, :] - x) ** 2 + (sy[:, None] - y) ** 2) / lsf_px**2))
-            dark[y0 - 3 : y0 + 4, x0 - 3 : x0 + 4] += g
+            dark[y0 - 3 : y0 + 4, x0 - 3 : x0 + 4] += contrasts[i] * g
     if curves:
         step = np.median(np.linalg.norm(np.diff(np.asarray(curves[0]), axis=0), axis=1))
         dark *= step / (2 * np.pi * lsf_px**2) * np.sqrt(2 * np.pi) * lsf_px
-    img = img - contrast * dark + rng.normal(0.0, noise, (H, W))
+    img = img - dark + rng.normal(0.0, noise, (H, W))
     return np.clip(img, 0, 255).astype(np.float32)
 
 
