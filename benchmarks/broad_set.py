@@ -1019,8 +1019,8 @@ def library_fingerprint() -> dict:
 
     h = hashlib.sha256()
     root = Path(sagjax.__file__).resolve().parent
-    for f in sorted(root.glob("*.py")):
-        h.update(f.name.encode() + b"\0" + f.read_bytes())
+    for f in sorted(root.rglob("*.py")):  # the synth/ subpackage too
+        h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes())
     return {"sagjax_sources_sha256": h.hexdigest()[:16], "sagjax_path": str(root)}
 
 

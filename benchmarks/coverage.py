@@ -710,8 +710,8 @@ def library_fingerprint() -> dict:
     pkg = Path(sagjax.__file__).resolve().parent  # the copy actually imported
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
-    for p in sorted(pkg.glob("*.py")):
-        h.update(p.read_bytes())
+    for p in sorted(pkg.rglob("*.py")):  # the synth/ subpackage too
+        h.update(str(p.relative_to(pkg)).encode() + b"\0" + p.read_bytes())
     try:
         head = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True
