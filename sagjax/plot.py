@@ -57,7 +57,9 @@ def _title(m) -> str:
     if m.status != "ok":
         # A refusal's message is a paragraph (where, what to check): wrap it
         # to the figure's width instead of letting it run off the picture.
-        return textwrap.fill(f"{m.status}: {m.message}", width=110)
+        # (at most three lines: the full text is in the result's message).
+        lines = textwrap.wrap(f"{m.status}: {m.message}", width=110)
+        return "\n".join(lines[:3]) + (" ..." if len(lines) > 3 else "")
     s = f"sag {m.sag_m:.3f} m"
     if m.interval_95_m:
         s += f"   95 % interval {m.interval_95_m[0]:.3f}-{m.interval_95_m[1]:.3f} m"
