@@ -310,8 +310,11 @@ SEG_NONE, SEG_ON, SEG_BESIDE = 0, 1, -1
 ON_TOL_WIDTHS = 1.0  # a segment's ridge peak this close to the curve: the curve is on it
 BESIDE_REACH_WIDTHS = 4.0  # a ridge this close but not on the curve: the curve is beside a wire
 # A segment's mean ridge must stand this far above the same statistic far
-# from the curve (robust sigmas) to count as a wire.
-SEGMENT_SNR_MIN = 3.0
+# from the curve (robust sigmas) to count as a wire. 3.0 found ~2 % more
+# right answers on family 1 seed 0, but noise-only curves then reached 25 %
+# support on a blank 640 x 480 photo (the best of ~7 hypotheses): 3.5 keeps
+# them under 7 %.
+SEGMENT_SNR_MIN = 3.5
 DEFAULT_WIDTH_PX = 1.0  # LSF std when too few wire points to measure it
 
 
