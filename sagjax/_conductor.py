@@ -200,18 +200,12 @@ def own_checks(h: Hypothesis) -> tuple[str, str, dict]:
     return R.OK, "", detail
 
 
-def wire_like(h: Hypothesis) -> bool:
-    """On a wire along its length: enough support, never beside a visible
-    ridge, wire points tight about it (the end-slide check is the clicks')."""
-    status, reason, _ = own_checks(h)
-    return status == R.OK or reason == "end_slid"
-
-
-def competes(h: Hypothesis) -> bool:
-    """A curve that may be the conductor: wire-like, or on a ridge all along
-    but with loose wire points (a real wire biased by a neighbour at the
-    blur scale is exactly that)."""
-    return wire_like(h) or own_checks(h)[1] == "scatter"
+# Reasons of `own_checks` that still leave a hypothesis on a wire along its
+# length: "end_slid" is the clicks' verdict, not the evidence's.
+WIRE_LIKE = ("", "end_slid")
+# ... and those that still let it compete: a real wire biased by a neighbour
+# at the blur scale has loose wire points, so "scatter" competes too.
+COMPETING = (*WIRE_LIKE, "scatter")
 
 
 def scatter_log_odds(h: Hypothesis, ref: Hypothesis) -> float:
@@ -229,15 +223,17 @@ def choose(hyps: list[Hypothesis]) -> Choice:
     """Apply the module's rule to distinct hypotheses (see `distinct`)."""
     if not hyps:
         raise ValueError("choose() needs at least one hypothesis")
+    checks = [own_checks(h) for h in hyps]  # (status, reason, detail) each
+    wire_like = [reason in WIRE_LIKE for _, reason, _ in checks]
     chi2 = np.array([h.end_chi2 for h in hyps])
     support = np.array([h.support for h in hyps])
     fitness = np.array([h.fitness for h in hyps])
-    comp = np.flatnonzero([competes(h) for h in hyps])
+    comp = np.flatnonzero([reason in COMPETING for _, reason, _ in checks])
     if len(comp) == 0:
         # No curve is on a wire along its length: report the best-evidenced
         # one (most support, then fitness), refused by its own checks.
         i = int(np.lexsort((-fitness, -support))[0])
-        status, reason, detail = own_checks(hyps[i])
+        status, reason, detail = checks[i]
         return Choice(i, status, reason, 0.0, [], detail)
     best = int(comp[np.argmin(chi2[comp])])
     win = hyps[best]
@@ -247,7 +243,7 @@ def choose(hyps: list[Hypothesis]) -> Choice:
     excl = {
         int(j): max(
             log_odds[j],
-            scatter_log_odds(hyps[j], win) if not wire_like(hyps[j]) and wire_like(win) else 0.0,
+            scatter_log_odds(hyps[j], win) if not wire_like[j] and wire_like[best] else 0.0,
         )
         for j in comp
         if j != best
@@ -261,7 +257,7 @@ def choose(hyps: list[Hypothesis]) -> Choice:
         and -log_odds[j] >= CLICK_MARGIN
         and not np.any(hyps[j].stations.segments == -1)  # unseen, never beside a wire
     ]
-    status, reason, detail = own_checks(win)
+    status, reason, detail = checks[best]
     detail["log_odds"] = log_odds.tolist()
     detail["exclusion_log_odds"] = excl
     if status == R.OK and rivals:

@@ -302,12 +302,12 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
 def _where(fit, runs) -> str:
     """'x 224-450 px (0-19 % of the span from end 1)' for segment runs."""
     curve = np.asarray(fit.curve_px)
+    seg = np.linalg.norm(np.diff(curve, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)]) / max(seg.sum(), 1e-9)  # arc fraction
     parts = []
     for a, b in runs:
         # Stations cover 3-97 % of the curve's arc length; segments split that.
         fa, fb = 0.03 + 0.94 * a, 0.03 + 0.94 * b
-        seg = np.linalg.norm(np.diff(curve, axis=0), axis=1)
-        s = np.concatenate([[0.0], np.cumsum(seg)]) / max(seg.sum(), 1e-9)
         xa, xb = np.interp([fa, fb], s, curve[:, 0])
         parts.append(
             f"x {min(xa, xb):.0f}-{max(xa, xb):.0f} px ({100 * fa:.0f}-{100 * fb:.0f} % "

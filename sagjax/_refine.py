@@ -439,7 +439,7 @@ def analyse_stations(
     # local maximum (inside the +-2 px window, not its rim, which would be
     # the flank of something beside). A stronger line a few px away does not
     # veto it: which of two parallel ridges is the wire is decided between
-    # hypotheses (`choose_hypothesis`), not per station.
+    # hypotheses (`_conductor.choose`), not per station.
     inner = (peak >= yl) & (peak >= yr) & (np.abs(offs[j]) < 2.0 - 1e-9)
     supported = (snr >= snr_min) & inner & (np.abs(off) <= 1.5)
     off = np.where(supported, off, np.nan)
@@ -749,7 +749,8 @@ def _fine_maps(p: _Problem, curves_px: list[np.ndarray], reach_px: float):
     """Step 4's maps at full resolution on the tiles of a band around the
     seed curves, wide enough for the hypothesis sweep: the 2 px map (seed
     BFGS) and the 1.2 px station map, built in a worker thread meanwhile
-    (OpenCV and XLA both release the GIL). Returns (fine2 job, station job)."""
+    (OpenCV and XLA both release the GIL). Returns `band_map(sigma_px)`,
+    which builds one map on those tiles: (TiledMap, seconds spent)."""
     H, W = p.gray.shape
     band = reach_px + 10.0
     keys = ev.tiles_near_points(np.concatenate(curves_px), band, (H, W))
@@ -957,17 +958,18 @@ def fit_refine(
     # merged wires sees both, and only ever a wider one; a curve on noise
     # "finds" a narrow dip, so it has no say).
     best_support = max(h.stations.support_fraction for h in hyps)
-    on_wire = [h for h in hyps if h.stations.support_fraction >= min(MIN_SUPPORT, best_support)]
-    widths = [wire_profile(gray, h.stations)[0] for h in on_wire]
+    on_wire = [h.stations.support_fraction >= min(MIN_SUPPORT, best_support) for h in hyps]
+    profiles = [wire_profile(gray, h.stations) for h in hyps]  # (std, asymmetry)
+    widths = [pr[0] for pr, on in zip(profiles, on_wire, strict=True) if on]
     widths = [w for w in widths if np.isfinite(w)]
     lsf = float(np.clip(min(widths), 0.5, 8.0)) if widths else DEFAULT_WIDTH_PX
     hyps = [
         dataclasses.replace(
             h,
             stations=analyse_stations(fine, h.curve_px, width_px=lsf),
-            profile_asymmetry=wire_profile(gray, h.stations)[1],
+            profile_asymmetry=pr[1],
         )
-        for h in hyps
+        for h, pr in zip(hyps, profiles, strict=True)
     ]
     t0 = p.lap("hypotheses", t0)
     hyps = distinct(hyps)
