@@ -97,13 +97,18 @@ def ridge_margin_px(sigma_px: float) -> int:
     return _gauss_kernels(sigma_px)[1] + 1
 
 
-def ridge_response(gray: np.ndarray, sigma_px: float) -> np.ndarray:
+def ridge_response(gray: np.ndarray, sigma_px: float, edge_weight: float = _EDGE_WEIGHT) -> np.ndarray:
     """Thin-line strength at scale `sigma_px`, in gray levels, >= 0.
 
     R = max(0, sigma^2 * max(lambda_max, -lambda_min) - w * sigma * |grad I|)
     with lambda the Hessian eigenvalues and w = 2. For a line of integrated
     contrast m (gray level x px) and width << sigma the centre value is
     ~0.4 m / sigma.
+
+    `edge_weight=0` gives the plain Hessian line strength: no edge penalty
+    and no clipping, so a line's response is a smooth, symmetric bump (the
+    penalty's |grad I| term puts a cusp at the line centre and clips its
+    flanks to 0) -- what sub-pixel localisation needs.
     """
     (g, g1, g2), _ = _gauss_kernels(sigma_px)
     img = np.ascontiguousarray(gray, np.float32)
@@ -128,7 +133,9 @@ def ridge_response(gray: np.ndarray, sigma_px: float) -> np.ndarray:
     half_tr = cv2.absdiff(half_tr, 0.0, dst=half_tr)
     grad = cv2.magnitude(Ix, Iy, Ix)
     strength = cv2.add(disc, half_tr, dst=disc)
-    r = cv2.addWeighted(strength, s * s, grad, -_EDGE_WEIGHT * s, 0.0, dst=strength)
+    if edge_weight == 0:
+        return cv2.multiply(strength, s * s, dst=strength)
+    r = cv2.addWeighted(strength, s * s, grad, -edge_weight * s, 0.0, dst=strength)
     return cv2.max(r, 0.0, dst=r)
 
 

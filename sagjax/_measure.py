@@ -109,6 +109,10 @@ def measure(
       `paper_grid_a_per_m`: the paper's literal a grid (see `paper_a_grid`).
 
     **Returns:** a `Measurement`; `sag_m` is None unless `status == "ok"`.
+    With method "refine", `sag_m` and `status` do not depend on
+    `uncertainty` (the mode adds an interval, never a different number); the
+    one exception is "uncertainty_unreliable", which only a mode that
+    computes an interval can return.
 
     **Raises:** `RecordError`, `ImageError`, `CameraError` or `MeasureError`
     for inputs that cannot be measured at all.
@@ -138,7 +142,10 @@ def measure(
             res = _measure_paper(rec, gray, camera, grid_ratio, paper_grid_a_per_m)
         else:
             res = _measure_refine(rec, gray, camera, model, grid_ratio)
-            if uncertainty != "none" and res.status == R.OK:
+            if res.status == R.OK:
+                # Every mode reports the same estimate, the joint refit of
+                # the one residual model (see `add_uncertainty`); the mode
+                # only adds an interval.
                 from ._uncertainty import add_uncertainty
 
                 res = add_uncertainty(
@@ -336,8 +343,8 @@ def _choice_message(fit, rec, model) -> str:
     st = fit.stations
     d = ch.detail
     win = fit.hypotheses[ch.index]
-    if ch.status == R.OK:
-        return f"sag {win.sag_m:.4g} m ({model}, refined; confidence {ch.confidence:.2f})"
+    if ch.status == R.OK:  # the number itself comes from the refit (`add_uncertainty`)
+        return f"conductor found ({model}, refined; confidence {ch.confidence:.2f}); sag from the refit"
     if ch.reason == "no_wire":
         return (
             f"no wire found along the fitted curve (clear ridge at {100 * st.support_fraction:.0f} % "

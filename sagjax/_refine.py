@@ -404,9 +404,63 @@ class StationReport:
     lsf_std_px: float  # the wire's line-spread std in the photo: the thresholds' unit
 
 
+# The profiles are sampled from the evidence map by bilinear interpolation,
+# which is piecewise linear between pixel centres: its maximum always falls
+# ON a pixel row or column, and a parabola through samples 0.25 px apart
+# around it finds that node, not the ridge ("pixel locking": wire points on
+# a near-horizontal wire came out on integer rows, errors up to 0.5 px that
+# the polish then fits; a 40 m span seen at 570 px read 7 % too much sag).
+# The parabola is therefore put through samples one pixel apart, i.e.
+# through the map's own grid values where the normal is axis-aligned: the
+# classic 3-point estimate, unbiased to a few hundredths of a px for a
+# ridge of the map's width (std >= 1 px).
+SUBPIXEL_SPAN_PX = 1.0
+
+
+def subpixel_peak(prof: np.ndarray, j: np.ndarray, span_samples: float) -> np.ndarray:
+    """Offset of each row's peak from its sample j, in units of the span:
+    the vertex of the parabola through the samples j - span, j, j + span,
+    clipped to +-1 span (a vertex further out means no clear peak at j)."""
+    h = int(round(span_samples))
+    rows = np.arange(len(j))
+    y0 = prof[rows, j]
+    yl = prof[rows, np.clip(j - h, 0, prof.shape[1] - 1)]
+    yr = prof[rows, np.clip(j + h, 0, prof.shape[1] - 1)]
+    den = yl - 2 * y0 + yr
+    safe = den < -1e-12  # a maximum: the parabola opens downwards
+    frac = np.where(safe, 0.5 * (yl - yr) / np.where(safe, den, -1.0), 0.0)
+    return np.clip(frac, -1.0, 1.0)
+
+
+def _locate(loc: Maps, pts, normals, offs, prof, j) -> np.ndarray:
+    """Sub-pixel ridge centre per station on the smooth map: its maximum
+    within SUBPIXEL_SPAN_PX of the detected peak j, then the 3-point
+    parabola one pixel wide."""
+    m = len(pts)
+    pad = MAX_STATIONS - m
+    _, lprof = station_profiles(
+        loc,
+        jnp.asarray(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
+        jnp.asarray(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
+        len(offs),
+    )
+    lprof = np.asarray(lprof)[:m]
+    h = int(round(SUBPIXEL_SPAN_PX / PROFILE_STEP_PX))
+    idx = np.clip(j[:, None] + np.arange(-h, h + 1)[None, :], 0, len(offs) - 1)
+    jj = idx[np.arange(m), np.argmax(np.take_along_axis(lprof, idx, axis=1), axis=1)]
+    return offs[jj] + subpixel_peak(lprof, jj, h) * SUBPIXEL_SPAN_PX
+
+
 def analyse_stations(
-    maps: Maps, curve_px: np.ndarray, snr_min: float = 5.0, width_px: float = DEFAULT_WIDTH_PX
+    maps: Maps,
+    curve_px: np.ndarray,
+    snr_min: float = 5.0,
+    width_px: float = DEFAULT_WIDTH_PX,
+    loc: Maps | None = None,
 ) -> StationReport:
+    """Wire evidence at stations along a curve: which stations see a ridge
+    (on `maps`, the edge-penalised line strength) and where its centre is,
+    to sub-pixel, on `loc` (the smooth line strength; `maps` if None)."""
     pts, normals, tf, t_curve = stations_along(curve_px)
     n_off = int(round(2 * PROFILE_HALF_PX / PROFILE_STEP_PX)) + 1
     # Pad to a fixed count so jit traces once per process, not per record.
@@ -427,13 +481,12 @@ def analyse_stations(
     sub = np.where(near[None, :], prof, -np.inf)
     j = np.argmax(sub, axis=1)
     peak = prof[np.arange(len(j)), j]
-    # Parabolic sub-pixel interpolation of the peak.
+    rows = np.arange(len(j))
     jl, jr = np.clip(j - 1, 0, len(offs) - 1), np.clip(j + 1, 0, len(offs) - 1)
-    yl, yr = prof[np.arange(len(j)), jl], prof[np.arange(len(j)), jr]
-    den = yl - 2 * peak + yr
-    safe = np.abs(den) > 1e-12
-    frac = np.where(safe, 0.5 * (yl - yr) / np.where(safe, den, 1.0), 0.0)
-    off = offs[j] + np.clip(frac, -0.5, 0.5) * PROFILE_STEP_PX
+    yl, yr = prof[rows, jl], prof[rows, jr]
+    off = _locate(loc, pts, normals, offs, prof, j) if loc is not None else (
+        offs[j] + subpixel_peak(prof, j, SUBPIXEL_SPAN_PX / PROFILE_STEP_PX) * SUBPIXEL_SPAN_PX
+    )
     snr = (peak - bg_med) / bg_mad
     # A station supports the curve where a clear ridge peaks near it: a true
     # local maximum (inside the +-2 px window, not its rim, which would be
@@ -649,6 +702,7 @@ class _Problem:
     iterations: list = dataclasses.field(default_factory=list)
     codes: list = dataclasses.field(default_factory=list)
     timings: dict = dataclasses.field(default_factory=dict)
+    loc: Maps | None = None  # the smooth map wire points are located on (`analyse_stations`)
 
     @property
     def sigma(self):
@@ -757,12 +811,12 @@ def _fine_maps(p: _Problem, curves_px: list[np.ndarray], reach_px: float):
     ny, nx = -(-H // ev.TILE_PX), -(-W // ev.TILE_PX)
     min_slots = 4 * (nx + ny)
 
-    def band_map(s_px):
+    def band_map(s_px, edge_weight=ev._EDGE_WEIGHT):
         t0 = time.perf_counter()
         tm = ev.build_tiled_map(
             p.gray,
             keys,
-            partial(ev.ridge_response, sigma_px=s_px),
+            partial(ev.ridge_response, sigma_px=s_px, edge_weight=edge_weight),
             ev.ridge_margin_px(s_px),
             min_slots=min_slots,
         )
@@ -778,7 +832,7 @@ def _polish_on_wire(p: _Problem, fine: Maps, k, ends_px, width_px: float):
     loses evidence or leaves the click bound."""
     curve = p.curve(k, ends_px)
     J_before = float(_fitness_jit(fine, jnp.asarray(curve)))
-    stations = analyse_stations(fine, curve, width_px=width_px)
+    stations = analyse_stations(fine, curve, width_px=width_px, loc=p.loc)
     info = {"applied": False}
     if stations.supported.sum() < 10:
         return float(k), np.asarray(ends_px), curve, stations, info
@@ -814,7 +868,7 @@ def _polish_on_wire(p: _Problem, fine: Maps, k, ends_px, width_px: float):
     )
     if J_p >= 0.98 * J_before and bound_ok and float(k_p) >= 0:
         k, ends_px, curve = k_p, e_p, p_curve
-        stations = analyse_stations(fine, curve, width_px=width_px)
+        stations = analyse_stations(fine, curve, width_px=width_px, loc=p.loc)
         info = {"applied": True}
     info |= {
         "fitness_before": J_before,
@@ -927,6 +981,7 @@ def fit_refine(
     n_fine = n_samples_for(W, H, FINE_SPACING_PX)
     with ThreadPoolExecutor(max_workers=1) as pool:
         station_job = pool.submit(band_map, STATION_SIGMA_PX)
+        loc_job = pool.submit(band_map, STATION_SIGMA_PX, 0.0)
         k_s, e_s = seed.k, seed.ends_px
         for s_px in FINE_SIGMAS_PX:
             tm, p.timings[f"fine_evidence_{s_px:g}px"] = band_map(s_px)
@@ -935,7 +990,10 @@ def fit_refine(
             k_s, e_s = float(out.k), np.asarray(out.ends_px)
             t0 = p.lap(f"fine_refine_{s_px:g}px", t0)
         tm, spent = station_job.result()
+        tm_loc, spent_loc = loc_job.result()
     fine = tiled_maps(tm)
+    p.loc = tiled_maps(tm_loc)
+    p.timings[f"localisation_map_{STATION_SIGMA_PX:g}px (thread)"] = spent_loc
     t0 = p.lap(f"fine_evidence_{STATION_SIGMA_PX:g}px (waited)", t0)
     p.timings[f"fine_evidence_{STATION_SIGMA_PX:g}px (thread)"] = spent
 
@@ -966,7 +1024,7 @@ def fit_refine(
     hyps = [
         dataclasses.replace(
             h,
-            stations=analyse_stations(fine, h.curve_px, width_px=lsf),
+            stations=analyse_stations(fine, h.curve_px, width_px=lsf, loc=p.loc),
             profile_asymmetry=pr[1],
         )
         for h, pr in zip(hyps, profiles, strict=True)

@@ -118,6 +118,11 @@ def wire_residuals(problem: Problem, theta):
     return problem.weights * d / problem.wire_sigma_px
 
 
+# Eager calls of the residuals would compile their inner loops (undistortion)
+# afresh for every record: one jitted entry point, traced once.
+_wire_residuals_jit = jax.jit(wire_residuals)
+
+
 def prior_residuals(problem: Problem, theta):
     free = problem.prior_std > 0
     std = jnp.where(free & jnp.isfinite(problem.prior_std), problem.prior_std, 1.0)
@@ -271,7 +276,7 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
     # 1. optimum with a unit wire scale, 2. wire scale from its residuals
     # (dof-corrected, autocorrelation-inflated), 3. optimum again.
     theta, _ = _solve(problem, jnp.asarray(theta0), fi, len(free_idx))
-    r_w = np.asarray(wire_residuals(problem, theta))[real]
+    r_w = np.asarray(_wire_residuals_jit(problem, theta))[real]
     n_eff_params = 5  # k and the 4 end coordinates are what the wire points pin down
     s2 = float(np.sum(r_w**2) / max(m - n_eff_params, 1))
     inflation = _autocorr_inflation(r_w)
@@ -415,7 +420,41 @@ def independence_move(mode, cov, dof: float = PROPOSAL_DOF, scale: float = PROPO
     return emcee.moves.MHMove(propose, ndim=ndim)
 
 
-def run_mcmc(lin: Linear, *, n_walkers=None, n_steps=1000, burn=200, seed=0, progress=False):
+# Monte Carlo standard error of the interval ends, by batch means: the chain
+# (after burn-in) is cut into MC_BATCHES consecutive blocks of all walkers,
+# each block's 2.5 % and 97.5 % quantiles are taken, and their scatter over
+# sqrt(MC_BATCHES) is the standard error (valid while a block is many
+# autocorrelation times long; the chain-length check below ensures that).
+MC_BATCHES = 20
+COMPARE_SE_U = 0.02  # MC error of the interval ends, in u, when linear and MCMC are compared
+COMPARE_TOL_U = 0.10  # GUM S1 section 8: linear adequate if both ends agree to 0.1 u
+
+
+def interval_se(sags: np.ndarray, n_batches: int = MC_BATCHES) -> tuple[float, float]:
+    """Batch-means MC standard errors of the 2.5 % and 97.5 % quantiles of a
+    chain of sags shaped (steps, walkers)."""
+    blocks = np.array_split(np.asarray(sags), n_batches, axis=0)
+    q = np.array([np.quantile(b, [0.025, 0.975]) for b in blocks])  # (n_batches, 2)
+    se = np.std(q, axis=0, ddof=1) / np.sqrt(n_batches)
+    return float(se[0]), float(se[1])
+
+
+def run_mcmc(
+    lin: Linear,
+    *,
+    n_walkers=None,
+    n_steps=1000,
+    burn=200,
+    seed=0,
+    target_se_u: float | None = None,
+    max_steps: int = 16000,
+    progress=False,
+):
+    """emcee posterior of the refit's residual model.
+
+    `target_se_u`: when given, the chain is extended by `n_steps` at a time
+    until the MC standard error of both interval ends is at most
+    `target_se_u` x u(sag) (linear u), or `max_steps` is reached."""
     import emcee
 
     problem, free_idx = lin.problem, lin.free_idx
@@ -453,42 +492,110 @@ def run_mcmc(lin: Linear, *, n_walkers=None, n_steps=1000, burn=200, seed=0, pro
     # global state) makes the run reproducible.
     sampler.random_state = np.random.RandomState(seed).get_state()
     sampler.run_mcmc(z0, n_steps + burn, progress=progress)
-    chain = sampler.get_chain(discard=burn, flat=False)  # (steps, walkers, ndim)
-    flat = chain.reshape(-1, ndim)
-    sags = np.asarray(_sag_free_batch(problem, theta_full, fi, jnp.asarray(flat)))
+
+    def sag_chain():
+        chain = sampler.get_chain(discard=burn, flat=False)  # (steps, walkers, ndim)
+        flat = chain.reshape(-1, ndim)
+        sags = np.asarray(_sag_free_batch(problem, theta_full, fi, jnp.asarray(flat)))
+        return flat, sags.reshape(chain.shape[:2])
+
+    flat, sags = sag_chain()
+    se = interval_se(sags)
+    total = n_steps
+    while target_se_u is not None and max(se) > target_se_u * lin.std_m and total < max_steps:
+        step = min(n_steps, max_steps - total)
+        sampler.run_mcmc(None, step, progress=progress)
+        total += step
+        flat, sags = sag_chain()
+        se = interval_se(sags)
     tau = sampler.get_autocorr_time(discard=burn, quiet=True, tol=0)
     tau_max = float(np.nanmax(tau))
     acc = float(np.mean(sampler.acceptance_fraction))
     n_eff = float(flat.shape[0] / max(tau_max, 1.0))
     lo, hi = np.quantile(sags, [0.025, 0.975])
+    u = lin.std_m if lin.std_m > 0 else float("nan")
     diag = {
         "sampler": "emcee",
         "n_walkers": n_walkers,
-        "n_steps": n_steps,
+        "n_steps": total,
         "burn_in": burn,
         "acceptance_fraction": acc,
         "autocorr_time_max": tau_max,
         "autocorr_time": dict(zip([NAMES[i] for i in free_idx], map(float, tau), strict=True)),
         "effective_samples": n_eff,
-        "chain_over_tau": n_steps / max(tau_max, 1e-9),
+        "chain_over_tau": total / max(tau_max, 1e-9),
+        "interval_se_m": [se[0], se[1]],
+        "interval_se_u": [se[0] / u, se[1] / u],
+        "target_se_u": target_se_u,
         "seed": seed,
     }
-    ok = (n_steps >= MIN_TAU_MULTIPLE * tau_max) and (0.15 <= acc <= 0.8)
+    ok = (total >= MIN_TAU_MULTIPLE * tau_max) and (0.15 <= acc <= 0.8)
     return {
         "sag_median_m": float(np.median(sags)),
         "sag_std_m": float(np.std(sags, ddof=1)),
         "interval_95_m": (float(lo), float(hi)),
         "diagnostics": diag,
         "valid": bool(ok),
-        "samples_sag_m": sags,
+        "samples_sag_m": sags.ravel(),
         "samples": flat,
         "names": [NAMES[i] for i in free_idx],
     }
 
 
+def compare_linear_mcmc(lin: Linear, mc: dict) -> dict:
+    """GUM S1 section 8: the linear interval is adequate where both its ends
+    agree with the posterior's to COMPARE_TOL_U x u. The verdict is only
+    `conclusive` where the posterior's ends are known to COMPARE_SE_U x u
+    (their MC error would otherwise decide it)."""
+    (lo_l, hi_l), (lo_m, hi_m) = lin.interval_95_m, mc["interval_95_m"]
+    tol = COMPARE_TOL_U * lin.std_m
+    se = mc["diagnostics"]["interval_se_m"]
+    return {
+        "delta_low_m": float(abs(lo_l - lo_m)),
+        "delta_high_m": float(abs(hi_l - hi_m)),
+        "tolerance_m": float(tol),
+        "mc_se_low_m": se[0],
+        "mc_se_high_m": se[1],
+        "mc_se_max_u": float(max(se) / lin.std_m) if lin.std_m > 0 else float("nan"),
+        "linear_adequate": bool(abs(lo_l - lo_m) <= tol and abs(hi_l - hi_m) <= tol),
+        "conclusive": bool(max(se) <= COMPARE_SE_U * lin.std_m),
+    }
+
+
+def _confidence(res: R.Measurement) -> str:
+    c = res.diagnostics.get("confidence")
+    return f"; confidence {c:.2f}" if c is not None else ""
+
+
 def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None, progress=False):
-    """Attach the linear budget (always) and, for kind="mcmc", the posterior."""
+    """The estimate and, for kind "linear" or "mcmc", its interval.
+
+    The estimate is the same in every mode: the optimum of the one residual
+    model (wire points, every stated input, the systematic wire terms), i.e.
+    the linear budget's refit. Measured on 640 coverage trials
+    (benchmarks/results/coverage_trials_*.jsonl) it is as accurate as the
+    image-only fit (median |error| 0.55 % vs 0.56 %) and the interval is
+    centred on it (coverage 94.8 % vs 93.0 % when the interval is put around
+    the image fit); `diagnostics["refit"]` keeps both. MCMC reports the
+    posterior's quantiles as the interval, and its median in `uncertainty`."""
     lin = linear_budget(res.fit, rec, camera)
+    image_sag = float(res.diagnostics["candidate_sag_m"])
+    diagnostics = res.diagnostics | {
+        "refit": {
+            "sag_m": lin.sag_m,
+            "image_fit_sag_m": image_sag,
+            "shift_m": lin.sag_m - image_sag,
+            "shift_u": (lin.sag_m - image_sag) / lin.std_m if lin.std_m > 0 else None,
+        }
+    }
+    sag = lin.sag_m
+    if kind == "none":
+        return replace(
+            res,
+            sag_m=sag,
+            message=f"sag {sag:.4g} m ({res.model}, refined{_confidence(res)})",
+            diagnostics=diagnostics,
+        )
     unc = {
         "kind": kind,
         "linear": {
@@ -504,7 +611,7 @@ def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None
         },
     }
     status, message = res.status, res.message
-    sag, std, interval = lin.sag_m, lin.std_m, lin.interval_95_m
+    std, interval = lin.std_m, lin.interval_95_m
     if kind == "linear" and not lin.valid:
         status = R.UNCERTAIN
         message = (
@@ -519,18 +626,8 @@ def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None
         unc["_sag_samples_m"] = mc["samples_sag_m"]
         unc["_samples"] = mc["samples"]
         unc["_names"] = mc["names"]
-        sag, std, interval = mc["sag_median_m"], mc["sag_std_m"], mc["interval_95_m"]
-        lo_l, hi_l = lin.interval_95_m
-        # GUM S1 section 8: compare end-points of the two intervals.
-        tol = 0.1 * lin.std_m
-        unc["linear_vs_mcmc"] = {
-            "delta_low_m": float(abs(lo_l - interval[0])),
-            "delta_high_m": float(abs(hi_l - interval[1])),
-            "tolerance_m": float(tol),
-            "linear_adequate": bool(
-                abs(lo_l - interval[0]) <= tol and abs(hi_l - interval[1]) <= tol
-            ),
-        }
+        std, interval = mc["sag_std_m"], mc["interval_95_m"]
+        unc["linear_vs_mcmc"] = compare_linear_mcmc(lin, mc)
         if not mc["valid"]:
             status = R.UNCERTAIN
             message = (
@@ -539,7 +636,10 @@ def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None
                 f"{mc['diagnostics']['acceptance_fraction']:.2f}); rerun with more steps"
             )
     if status == R.OK:
-        message = f"sag {sag:.4g} m, 95 % interval {interval[0]:.4g}-{interval[1]:.4g} m ({res.model}, {kind})"
+        message = (
+            f"sag {sag:.4g} m, 95 % interval {interval[0]:.4g}-{interval[1]:.4g} m "
+            f"({res.model}, {kind}{_confidence(res)})"
+        )
     return replace(
         res,
         status=status,
@@ -549,5 +649,5 @@ def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None
         interval_95_m=(float(interval[0]), float(interval[1])),
         budget=lin.budget,
         uncertainty=unc,
-        diagnostics=res.diagnostics | {"candidate_sag_m": res.diagnostics.get("candidate_sag_m")},
+        diagnostics=diagnostics,
     )

@@ -144,7 +144,9 @@ def test_clean_wire_is_ok_and_on_the_wire():
     img, rec = scene("clean")
     m = measure(img, rec=rec)
     assert m.status == R.OK, m.message
-    assert abs(m.sag_m / m.diagnostics["candidate_sag_m"] - 1) < 1e-12
+    # the estimate is the refit; the image fit agrees with it to well within its uncertainty
+    assert m.sag_m == m.diagnostics["refit"]["sag_m"]
+    assert abs(m.diagnostics["refit"]["shift_u"]) < 0.5
     assert m.diagnostics["confidence"] > 0.9
     assert m.diagnostics["lsf_std_px"] == pytest.approx(1.0, rel=0.35)
 
