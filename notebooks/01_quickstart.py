@@ -92,6 +92,11 @@ print(
     f"true sag {truth['sag_m']:.4f} m, error {1000 * err:+.1f} mm ({100 * err / truth['sag_m']:+.2f} %)"
 )
 print("interval covers the truth:", m.interval_95_m[0] <= truth["sag_m"] <= m.interval_95_m[1])
+# What this notebook shows, checked (the test suite runs it): an ok answer
+# within 1 % whose interval covers the truth.
+assert m.status == "ok", m.message
+assert abs(err) / truth["sag_m"] < 0.01
+assert m.interval_95_m[0] <= truth["sag_m"] <= m.interval_95_m[1]
 
 # %% [markdown]
 # The largest entries of the uncertainty budget (contribution of each input

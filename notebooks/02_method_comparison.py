@@ -169,8 +169,9 @@ def run_case(case: dict) -> dict:
     row = {"true_sag_m": truth}
     for method in ("paper", "refine"):
         m = sagjax.measure(rec, image=gray, method=method)
-        cand = m.diagnostics["candidate_sag_m"]
-        row[method] = {"status": m.status, "error_pct": 100 * (cand - truth) / truth}
+        # the answer where there is one, else the best candidate (hollow markers)
+        est = m.sag_m if m.status == "ok" else m.diagnostics["candidate_sag_m"]
+        row[method] = {"status": m.status, "error_pct": 100 * (est - truth) / truth}
     results[key] = row
     return row
 
@@ -183,6 +184,21 @@ for sweep, cases in SWEEPS.items():
             f"({row['paper']['status']}), refine {row['refine']['error_pct']:+7.2f} % "
             f"({row['refine']['status']})"
         )
+
+# What the sweeps show, checked (the test suite runs this notebook): where
+# both methods answer, the refined estimate's median error is below the
+# paper method's, and no refined answer is off by more than 2 %.
+both = [
+    r
+    for cases in SWEEPS.values()
+    for _, c in cases
+    if (r := run_case(c))["paper"]["status"] == "ok" and r["refine"]["status"] == "ok"
+]
+med_paper = np.median([abs(r["paper"]["error_pct"]) for r in both])
+med_refine = np.median([abs(r["refine"]["error_pct"]) for r in both])
+print(f"{len(both)} cases answered by both: median |error| paper {med_paper:.3f} %, refine {med_refine:.3f} %")
+assert len(both) >= 5 and med_refine < med_paper
+assert all(abs(r["refine"]["error_pct"]) < 2.0 for r in both)
 
 # %% [markdown]
 # Filled markers: the method returned a sag (`status == "ok"`). Hollow
@@ -216,10 +232,11 @@ show(fig, "02_error_sweeps.png")
 # The linear budget linearises the measurement model at the optimum; the MCMC
 # samples it. Where the two 95 % intervals agree (GUM Supplement 1's check,
 # `uncertainty["linear_vs_mcmc"]`), the cheap linear one is adequate. The
-# sampler runs its defaults (32 walkers x 1000 steps; a chain shorter than 50
-# autocorrelation times would be reported as `uncertainty_unreliable`); its
-# quantiles still carry Monte Carlo noise of a few hundredths of u, below the
-# 0.1 u tolerance of that check.
+# sampler runs 32 walkers x 1000 steps, extended until the Monte Carlo
+# standard error of both interval ends is at most 0.02 u (`target_se_u`), so
+# that its noise cannot decide the 0.1 u tolerance of that check (a chain
+# shorter than 50 autocorrelation times would be reported as
+# `uncertainty_unreliable`). Both modes report the same sag: the refit's.
 
 # %%
 base_scene = scenes[tuple(sorted(SCENE_DEFAULTS.items()))]
@@ -228,7 +245,9 @@ gray = gray_of(base_scene)
 t0 = time.perf_counter()
 lin = sagjax.measure(rec, image=gray, uncertainty="linear")
 t1 = time.perf_counter()
-mc = sagjax.measure(rec, image=gray, uncertainty="mcmc", mcmc_options=dict(seed=1))
+mc = sagjax.measure(
+    rec, image=gray, uncertainty="mcmc", mcmc_options=dict(seed=1, target_se_u=0.02)
+)
 t2 = time.perf_counter()
 truth = base_scene.truth["sag_m"]
 print(f"true sag {truth:.4f} m")
@@ -247,8 +266,12 @@ cmp_ = mc.uncertainty["linear_vs_mcmc"]
 print(
     f"interval end-points differ by {1000 * cmp_['delta_low_m']:.2f} / "
     f"{1000 * cmp_['delta_high_m']:.2f} mm (tolerance {1000 * cmp_['tolerance_m']:.2f} mm): "
-    f"linear adequate = {cmp_['linear_adequate']}"
+    f"linear adequate = {cmp_['linear_adequate']} (MC error of the ends "
+    f"{cmp_['mc_se_max_u']:.3f} u: conclusive = {cmp_['conclusive']})"
 )
+assert lin.status == mc.status == "ok" and lin.sag_m == mc.sag_m
+assert cmp_["conclusive"] and cmp_["linear_adequate"]
+assert lin.interval_95_m[0] <= truth <= lin.interval_95_m[1]
 show(sagjax.plot.posterior(mc), "02_posterior.png")
 
 # %% [markdown]

@@ -144,6 +144,12 @@ for r in m.budget:
     )
 total = math.sqrt(sum(r["contribution_m"] ** 2 for r in m.budget))
 print(f"quadrature sum {1000 * total:.2f} mm = u(sag) {1000 * m.sag_std_m:.2f} mm")
+# Checked (the test suite runs this notebook): an ok answer whose interval
+# covers the truth, and a budget whose rows add up to u(sag) in quadrature
+# (the rows are uncorrelated contributions of one linearisation).
+assert m.status == "ok", m.message
+assert m.interval_95_m[0] <= truth <= m.interval_95_m[1]
+assert abs(total / m.sag_std_m - 1) < 1e-6
 show(sagjax.plot.budget_bars(m), "03_budget.png")
 
 # %% [markdown]
@@ -193,7 +199,7 @@ for i, dist in enumerate(DISTANCES_M):
     if mi.budget:
         row["u_mm"] = 1000 * mi.sag_std_m
         row |= {g: 1000 * v for g, v in grouped(mi.budget).items()}
-        row["error_mm"] = 1000 * (mi.diagnostics["candidate_sag_m"] - t["sag_m"])
+        row["error_mm"] = 1000 * (mi.sag_m - t["sag_m"]) if mi.sag_m is not None else float("nan")
     rows.append(row)
     shown = f"u {row['u_mm']:.1f} mm, error {row['error_mm']:+.1f} mm" if "u_mm" in row else ""
     print(

@@ -160,6 +160,10 @@ print(f"status {m.status}: sag {m.sag_m:.4f} m, 95 % [{lo:.4f}, {hi:.4f}] m, tru
 cal = [r for r in m.budget if r["input"].startswith("camera")]
 for r in cal:
     print(f"  {r['input']:>10s}: contributes {1000 * r['contribution_m']:.2f} mm")
+# Checked (the test suite runs this notebook): the self-calibrated camera
+# gives an ok answer whose interval covers the truth.
+assert m.status == "ok", m.message
+assert lo <= truth <= hi
 
 # %% [markdown]
 # ## Without the lens model

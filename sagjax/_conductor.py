@@ -77,6 +77,11 @@ class Hypothesis:
     profile_asymmetry: float = float(
         "nan"
     )  # of the wire's mean cross-profile (_refine.wire_profile)
+    # (2,) max |x or y offset from the click| / click sigma: the refinement
+    # bounds each coordinate, so this, not the distance, says an end is
+    # pinned at the bound (a 2-sigma move in x and in y is 2.8 sigmas away
+    # but well inside the bound; None: use end_shift_sigmas).
+    end_bound_sigmas: np.ndarray | None = None
 
     @property
     def end_chi2(self) -> float:
@@ -93,6 +98,9 @@ class Hypothesis:
             "k": self.k,
             "ends_px": np.asarray(self.ends_px).tolist(),
             "end_shift_sigmas": np.asarray(self.end_shift_sigmas).tolist(),
+            "end_bound_sigmas": None
+            if self.end_bound_sigmas is None
+            else np.asarray(self.end_bound_sigmas).tolist(),
             "end_chi2": self.end_chi2,
             "fitness": self.fitness,
             "support_fraction": st.support_fraction,
@@ -193,7 +201,8 @@ def own_checks(h: Hypothesis) -> tuple[str, str, dict]:
     if np.isfinite(st.residual_rms_px) and st.residual_rms_px > MAX_SCATTER_WIDTHS * w:
         detail["scatter_limit_px"] = MAX_SCATTER_WIDTHS * w
         return R.AMBIGUOUS, "scatter", detail
-    slid = np.flatnonzero(h.end_shift_sigmas > MAX_END_SLIDE_SIGMAS)
+    pinned = h.end_shift_sigmas if h.end_bound_sigmas is None else h.end_bound_sigmas
+    slid = np.flatnonzero(pinned > MAX_END_SLIDE_SIGMAS)
     if len(slid):
         detail["slid_ends"] = (slid + 1).tolist()
         return R.AMBIGUOUS, "end_slid", detail

@@ -907,7 +907,8 @@ def _sweep_seeds(p: _Problem, fine: Maps, k0: float, ends_px, reach_px: float) -
 
 def _hypothesis(p: _Problem, fine: Maps, k, ends_px, source: str) -> Hypothesis:
     k, ends, curve, stations, info = _polish_on_wire(p, fine, k, ends_px, DEFAULT_WIDTH_PX)
-    shift = np.linalg.norm(ends - np.asarray(p.span.ends_px), axis=1) / p.click_sigma_px
+    offset = (ends - np.asarray(p.span.ends_px)) / p.click_sigma_px
+    shift = np.linalg.norm(offset, axis=1)
     sag = float(
         span_summary(
             p.model,
@@ -927,6 +928,7 @@ def _hypothesis(p: _Problem, fine: Maps, k, ends_px, source: str) -> Hypothesis:
         stations=stations,
         polish=info,
         end_shift_sigmas=shift,
+        end_bound_sigmas=np.max(np.abs(offset), axis=1),
         source=source,
         sag_m=sag,
     )

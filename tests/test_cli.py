@@ -116,7 +116,9 @@ def test_synth_field_writes_a_measurable_record(tmp_path):
     (d,) = _json_lines(out)
     assert d["status"] in STATUSES, d["message"]
     assert code == (0 if d["status"] == "ok" else 1)
-    assert d["diagnostics"]["candidate_sag_m"] == pytest.approx(truth["sag_m"], rel=0.5)
+    # Measured +0.15 % (whatever the status at this quarter scale): the record,
+    # its camera and its photo agree with the truth to the method's precision.
+    assert d["diagnostics"]["candidate_sag_m"] == pytest.approx(truth["sag_m"], rel=0.01)
 
 
 def test_synth_refuses_to_overwrite(tmp_path):

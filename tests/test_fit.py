@@ -33,9 +33,10 @@ def test_paper_method_within_its_published_error(row):
     m = sagjax.measure(rec, image=img, method="paper")
     assert m.status == "ok", m.message
     assert m.method == "paper" and m.model == "parabola"
-    # The paper reports < 1 % mean error; at 0.3 scale rounding to integer rows
-    # costs more, so allow 2 % per scene.
-    assert abs(m.sag_m / scene.truth["sag_m"] - 1) < 0.02
+    # The paper reports < 1 % mean error. At 0.3 scale (integer-row quantisation
+    # of the sag) these four rows measure +0.26, +0.15, -0.70 and +0.15 %: a
+    # regression of ~0.3 % in the method, or a 1 % bias, fails.
+    assert abs(m.sag_m / scene.truth["sag_m"] - 1) < 0.01
 
 
 def test_catenary_beats_parabola_at_large_sag():

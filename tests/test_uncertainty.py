@@ -182,8 +182,10 @@ def test_range_sensitivities_obey_scale_homogeneity(case):
     s1 = _budget_row(lin, "range 1 (m)")["sensitivity"]
     s2 = _budget_row(lin, "range 2 (m)")["sensitivity"]
     r1, r2 = lin.theta[5:7]
-    assert r1 * s1 + r2 * s2 == pytest.approx(lin.sag_m, rel=0.02)
-    assert _budget_row(lin, "range scale")["sensitivity"] == pytest.approx(lin.sag_m, rel=0.02)
+    # Exact for the model; the sensitivities come from the Gauss-Newton
+    # solution, so it holds to the solver's tolerance, not to a few per cent.
+    assert r1 * s1 + r2 * s2 == pytest.approx(lin.sag_m, rel=1e-4)
+    assert _budget_row(lin, "range scale")["sensitivity"] == pytest.approx(lin.sag_m, rel=1e-4)
     _ = rec
 
 
