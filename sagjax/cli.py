@@ -80,67 +80,99 @@ def _plot_path(base: str, record_path: str, n: int) -> Path:
     return p.with_name(f"{p.stem}-{tag}{p.suffix or '.png'}")
 
 
-def _cmd_measure(args) -> int:
+def measure_to_dict(
+    record,
+    label: str,
+    *,
+    method: str = "refine",
+    model: str | None = None,
+    uncertainty: str = "linear",
+    plot: str | os.PathLike | None = None,
+    base_dir: str | os.PathLike = ".",
+    progress: bool = False,
+) -> dict:
+    """One record's JSON object, exactly as `sagjax measure --json` prints it
+    (the app's `POST /api/measure` answers the same). Never raises for a bad
+    record: an unprocessable one gets an `error` object that says why.
+
+    **Arguments:**
+    - `record`: a record file's path, or a record dict whose paths are
+      relative to `base_dir`.
+    - `label`: how the record is named in messages and in `"record"`.
+    - `plot`: the overlay PNG to write (plus its `_profile`, `_budget`, ...
+      companions), or None; it never overwrites the record or its photo.
+    """
     from . import _result as R
     from ._imageio import ImageError
     from ._measure import MeasureError, measure
-    from ._record import RecordError, load_record
+    from ._record import RecordError, load_record, record_from_dict
 
+    rec = m = None
+    inputs: set[Path] = set() if isinstance(record, dict) else {Path(record).resolve()}
+    try:
+        if isinstance(record, dict):
+            rec = record_from_dict(record, base_dir=base_dir, source=label)
+        else:
+            rec = load_record(record)
+        m = measure(rec, method=method, model=model, uncertainty=uncertainty, progress=progress)
+        d = m.to_dict()
+        if plot:
+            if rec.image_path is not None:
+                inputs.add(rec.image_path.resolve())
+            out = Path(plot)
+            if out.resolve() in inputs:
+                raise MeasureError(
+                    f"--plot {out} would overwrite an input file; choose another name."
+                )
+            from . import plot as P
+
+            P.overlay(m, rec, out)
+            d["plot"] = str(out)
+            # Companion figures beside the overlay: fitness profile, and the
+            # budget / posterior where uncertainty was computed.
+            extra = {"profile": P.fitness_profile}
+            if m.budget:
+                extra["budget"] = P.budget_bars
+            if m.uncertainty and "mcmc" in m.uncertainty:
+                extra["posterior"] = P.posterior
+                extra["corner"] = P.corner_plot
+            for tag, fn in extra.items():
+                p = out.with_name(f"{out.stem}_{tag}{out.suffix or '.png'}")
+                if p.resolve() not in inputs:
+                    fn(m, p)
+                    d[f"plot_{tag}"] = str(p)
+    except (RecordError, ImageError, MeasureError, ValueError, OSError) as e:
+        d = _error_dict(R, str(e), method, model, label, rec, m, e)
+    except Exception as e:  # one bad record must not end the others
+        d = _error_dict(
+            R,
+            f"internal error ({type(e).__name__}: {e}); this is a bug in sagjax, please "
+            "report it with this record",
+            method,
+            model,
+            label,
+            rec,
+            m,
+            e,
+        )
+    return d
+
+
+def _cmd_measure(args) -> int:
     if not args.no_cache:
         enable_compilation_cache()
     failed = False
     for path in args.records:
         label = str(Path(path))  # as the record's own messages name it
-        rec = m = None
-        inputs: set[Path] = {Path(path).resolve()}
-        try:
-            rec = load_record(path)
-            m = measure(
-                rec,
-                method=args.method,
-                model=args.model,
-                uncertainty=args.uncertainty,
-                progress=sys.stderr.isatty() and not args.json,
-            )
-            d = m.to_dict()
-            if args.plot:
-                if rec.image_path is not None:
-                    inputs.add(rec.image_path.resolve())
-                out = _plot_path(args.plot, str(path), len(args.records))
-                if out.resolve() in inputs:
-                    raise MeasureError(
-                        f"--plot {out} would overwrite an input file; choose another name."
-                    )
-                from . import plot
-
-                plot.overlay(m, rec, out)
-                d["plot"] = str(out)
-                # Companion figures beside the overlay: fitness profile, and the
-                # budget / posterior where uncertainty was computed.
-                extra = {"profile": plot.fitness_profile}
-                if m.budget:
-                    extra["budget"] = plot.budget_bars
-                if m.uncertainty and "mcmc" in m.uncertainty:
-                    extra["posterior"] = plot.posterior
-                    extra["corner"] = plot.corner_plot
-                for tag, fn in extra.items():
-                    p = out.with_name(f"{out.stem}_{tag}{out.suffix or '.png'}")
-                    if p.resolve() not in inputs:
-                        fn(m, p)
-                        d[f"plot_{tag}"] = str(p)
-        except (RecordError, ImageError, MeasureError, ValueError, OSError) as e:
-            d = _error_dict(R, str(e), args, label, rec, m, e)
-        except Exception as e:  # one bad record must not end the others
-            d = _error_dict(
-                R,
-                f"internal error ({type(e).__name__}: {e}); this is a bug in sagjax, please "
-                "report it with this record",
-                args,
-                label,
-                rec,
-                m,
-                e,
-            )
+        d = measure_to_dict(
+            path,
+            label,
+            method=args.method,
+            model=args.model,
+            uncertainty=args.uncertainty,
+            plot=_plot_path(args.plot, str(path), len(args.records)) if args.plot else None,
+            progress=sys.stderr.isatty() and not args.json,
+        )
         failed |= d["status"] != "ok"
         for w in d.get("warnings") or ():
             print(f"{d.get('record') or label}: warning: {w}", file=sys.stderr, flush=True)
@@ -151,7 +183,7 @@ def _cmd_measure(args) -> int:
     return 1 if failed else 0
 
 
-def _error_dict(R, message: str, args, label: str, rec, m, exc) -> dict:
+def _error_dict(R, message: str, method, model, label: str, rec, m, exc) -> dict:
     """An error result's dict: the warnings found so far kept (the exception's,
     the measurement's, or the record's), the model the user asked for (or the
     method's default), the message without the record's path."""
@@ -160,8 +192,8 @@ def _error_dict(R, message: str, args, label: str, rec, m, exc) -> dict:
     )
     return R.error_result(
         message,
-        args.method,
-        args.model,
+        method,
+        model,
         label,
         warnings=warnings,
         name=rec.name if rec is not None else None,
@@ -245,7 +277,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-cache", action="store_true")
     d.set_defaults(func=_cmd_demo)
 
-    for mod in ("_cli_synth", "_cli_calibrate"):
+    for mod in ("_cli_synth", "_cli_calibrate", "app._cli"):
         try:
             module = __import__(f"sagjax.{mod}", fromlist=["add_parser"])
         except ImportError:

@@ -1,0 +1,667 @@
+// sagjax app: pick a photo, click the two attachment points, measure, save.
+//
+// Pixel convention (OpenCV, as the records): x = column, y = row, (0, 0) is
+// the centre of the top-left pixel, so a W-wide photo spans x in [-0.5, W-0.5].
+// The view maps a photo point to canvas CSS pixels by
+//     canvas = offset + (photo + 0.5) * scale
+// (`photoToCanvas`); `window.sagjax.imageToClient` adds the canvas's place on
+// the page, for tests that click a given photo pixel.
+"use strict";
+
+const TOKEN = new URLSearchParams(location.search).get("token");
+const $ = (id) => document.getElementById(id);
+
+const S = {
+  files: null,
+  photo: null, // FOLDER-relative path
+  W: 0, H: 0, // full-resolution size, displayed grid
+  preview: null, pscale: 1, // preview bitmap and its px per photo px
+  crop: null, // {bitmap, x0, y0, w, h}: full-resolution pixels of the visible part
+  view: { s: 1, ox: 0, oy: 0 },
+  ends: [null, null],
+  base: {}, // the opened record's fields (unknown ones too: their warnings must show)
+  recordPath: null,
+  result: null, resultStale: false,
+  drag: null,
+  measuring: false,
+};
+
+// ------------------------------------------------------------------ API
+
+async function api(path, opts = {}) {
+  const headers = Object.assign({}, opts.headers || {});
+  if (TOKEN) headers["X-Sagjax-Token"] = TOKEN;
+  const r = await fetch(path, Object.assign({}, opts, { headers }));
+  return r;
+}
+
+async function apiJSON(path, opts = {}) {
+  const r = await api(path, opts);
+  let body;
+  try { body = await r.json(); } catch (e) { body = { error: `${r.status} ${r.statusText}` }; }
+  if (!r.ok) {
+    const err = new Error(body.error || `${r.status} ${r.statusText}`);
+    err.status = r.status; err.body = body;
+    throw err;
+  }
+  return body;
+}
+
+const postJSON = (path, obj) => apiJSON(path, {
+  method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(obj),
+});
+
+async function bitmapOf(path) {
+  const r = await api(path);
+  if (!r.ok) {
+    let msg = `${r.status}`;
+    try { msg = (await r.json()).error || msg; } catch (e) { /* not JSON */ }
+    throw new Error(msg);
+  }
+  return { bitmap: await createImageBitmap(await r.blob()), headers: r.headers };
+}
+
+function showError(msg) { $("error").textContent = msg || ""; }
+
+// ------------------------------------------------------------------ coordinates
+
+function photoToCanvas(x, y, v = S.view) { return [v.ox + (x + 0.5) * v.s, v.oy + (y + 0.5) * v.s]; }
+function canvasToPhoto(cx, cy, v = S.view) { return [(cx - v.ox) / v.s - 0.5, (cy - v.oy) / v.s - 0.5]; }
+
+function imageToClient(x, y) {
+  const r = $("view").getBoundingClientRect();
+  const [cx, cy] = photoToCanvas(x, y);
+  return { x: r.left + cx, y: r.top + cy };
+}
+
+function clientToImage(clientX, clientY) {
+  const r = $("view").getBoundingClientRect();
+  const [x, y] = canvasToPhoto(clientX - r.left, clientY - r.top);
+  return { x, y };
+}
+
+// ------------------------------------------------------------------ drawing
+
+function canvasSize(c) {
+  const dpr = window.devicePixelRatio || 1;
+  const w = c.clientWidth, h = c.clientHeight;
+  if (c.width !== Math.round(w * dpr) || c.height !== Math.round(h * dpr)) {
+    c.width = Math.round(w * dpr); c.height = Math.round(h * dpr);
+  }
+  const ctx = c.getContext("2d");
+  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+  return [ctx, w, h];
+}
+
+// Colours by what the wire does under each of the 16 segments of the curve
+// (diagnostics.segments: 1 on the wire, -1 beside it, 0 no wire): a refusal
+// shows where the curve and the wire disagree.
+const SEG_COLOUR = { "1": "#30d158", "-1": "#ff9f0a", "0": "#ff2d55" };
+
+function drawScene(ctx, v, w, h, crop) {
+  ctx.fillStyle = "#2c2c2e";
+  ctx.fillRect(0, 0, w, h);
+  if (!S.preview) return;
+  ctx.imageSmoothingEnabled = v.s < 2;
+  ctx.drawImage(S.preview, v.ox, v.oy, S.W * v.s, S.H * v.s);
+  if (crop) {
+    // crop pixels [x0, x0+w) span photo coordinates [x0 - 0.5, x0 + w - 0.5]
+    const [cx, cy] = photoToCanvas(crop.x0 - 0.5, crop.y0 - 0.5, v);
+    ctx.drawImage(crop.bitmap, cx, cy, crop.w * v.s, crop.h * v.s);
+  }
+  drawResult(ctx, v);
+  drawEnds(ctx, v);
+}
+
+function drawResult(ctx, v) {
+  const d = S.result;
+  if (!d || !d.curve_px || d.curve_px.length < 2) return;
+  ctx.save();
+  ctx.globalAlpha = S.resultStale ? 0.35 : 1;
+  const pts = d.curve_px.map(([x, y]) => photoToCanvas(x, y, v));
+  const segs = (d.diagnostics && d.diagnostics.segments) || [];
+  ctx.lineWidth = 1.6;
+  if (d.status === "ok" || !segs.length) {
+    ctx.strokeStyle = "#ff3b30";
+    polyline(ctx, pts);
+  } else {
+    const n = segs.length;
+    for (let k = 0; k < n; k++) {
+      const i0 = Math.floor((k * (pts.length - 1)) / n), i1 = Math.ceil(((k + 1) * (pts.length - 1)) / n);
+      ctx.strokeStyle = SEG_COLOUR[String(segs[k])] || "#ff3b30";
+      ctx.setLineDash(segs[k] === 0 ? [6, 4] : []);
+      polyline(ctx, pts.slice(i0, i1 + 1));
+    }
+    ctx.setLineDash([]);
+  }
+  const used = d.ends_px;
+  if (used && used.every((p) => p.every(Number.isFinite))) {
+    const a = photoToCanvas(...used[0], v), b = photoToCanvas(...used[1], v);
+    ctx.strokeStyle = "#0a84ff"; ctx.lineWidth = 1; ctx.setLineDash([5, 4]);
+    polyline(ctx, [a, b]);
+    ctx.setLineDash([]);
+    ctx.strokeStyle = "#30d158"; ctx.lineWidth = 1.5;
+    for (const p of [a, b]) { ctx.beginPath(); ctx.arc(p[0], p[1], 9, 0, 2 * Math.PI); ctx.stroke(); }
+  }
+  ctx.restore();
+}
+
+function polyline(ctx, pts) {
+  ctx.beginPath();
+  pts.forEach(([x, y], i) => (i ? ctx.lineTo(x, y) : ctx.moveTo(x, y)));
+  ctx.stroke();
+}
+
+function drawEnds(ctx, v) {
+  S.ends.forEach((e, i) => {
+    if (!e) return;
+    const [x, y] = photoToCanvas(e[0], e[1], v);
+    ctx.strokeStyle = "#ffd60a"; ctx.lineWidth = 1.5;
+    ctx.beginPath(); ctx.arc(x, y, 7, 0, 2 * Math.PI); ctx.stroke();
+    ctx.beginPath(); ctx.moveTo(x - 12, y); ctx.lineTo(x - 3, y); ctx.moveTo(x + 3, y); ctx.lineTo(x + 12, y);
+    ctx.moveTo(x, y - 12); ctx.lineTo(x, y - 3); ctx.moveTo(x, y + 3); ctx.lineTo(x, y + 12); ctx.stroke();
+    ctx.fillStyle = "#ffd60a"; ctx.font = "bold 12px system-ui"; ctx.fillText(String(i + 1), x + 9, y - 9);
+  });
+}
+
+function redraw() {
+  const c = $("view");
+  const [ctx, w, h] = canvasSize(c);
+  drawScene(ctx, S.view, w, h, S.crop);
+  c.dataset.scale = S.view.s; c.dataset.offsetX = S.view.ox; c.dataset.offsetY = S.view.oy;
+  scheduleCrop();
+}
+
+// Full-resolution pixels once the view shows more detail than the preview.
+let cropTimer = null, cropSeq = 0;
+function scheduleCrop() {
+  clearTimeout(cropTimer);
+  cropTimer = setTimeout(fetchCrop, 120);
+}
+
+async function fetchCrop() {
+  if (!S.photo || S.view.s <= S.pscale * 1.05) { S.crop = null; return; }
+  const c = $("view");
+  const [ax, ay] = canvasToPhoto(0, 0), [bx, by] = canvasToPhoto(c.clientWidth, c.clientHeight);
+  const x0 = Math.max(0, Math.floor(ax)), y0 = Math.max(0, Math.floor(ay));
+  const x1 = Math.min(S.W, Math.ceil(bx) + 1), y1 = Math.min(S.H, Math.ceil(by) + 1);
+  if (x1 <= x0 || y1 <= y0) return;
+  if (S.crop && S.crop.photo === S.photo && S.crop.x0 <= x0 && S.crop.y0 <= y0 &&
+      S.crop.x0 + S.crop.w >= x1 && S.crop.y0 + S.crop.h >= y1 && S.crop.res >= Math.min(1, S.view.s)) return;
+  const seq = ++cropSeq, photo = S.photo;
+  const maxPx = Math.ceil(Math.max(c.clientWidth, c.clientHeight) * (window.devicePixelRatio || 1));
+  try {
+    const q = `path=${encodeURIComponent(photo)}&x=${x0}&y=${y0}&w=${x1 - x0}&h=${y1 - y0}&max_px=${maxPx}`;
+    const { bitmap } = await bitmapOf(`/api/crop?${q}`);
+    if (seq !== cropSeq || photo !== S.photo) return;
+    S.crop = { bitmap, photo, x0, y0, w: x1 - x0, h: y1 - y0, res: bitmap.width / (x1 - x0) };
+    const [ctx, w, h] = canvasSize(c);
+    drawScene(ctx, S.view, w, h, S.crop);
+  } catch (e) { /* the preview stays */ }
+}
+
+function fitView() {
+  const c = $("view");
+  const s = Math.min(c.clientWidth / S.W, c.clientHeight / S.H) || 1;
+  S.view = { s, ox: (c.clientWidth - S.W * s) / 2, oy: (c.clientHeight - S.H * s) / 2 };
+  redraw();
+}
+
+function zoomAt(cx, cy, factor) {
+  const v = S.view;
+  const s = Math.min(64, Math.max(0.01, v.s * factor));
+  const [x, y] = canvasToPhoto(cx, cy);
+  S.view = { s, ox: cx - (x + 0.5) * s, oy: cy - (y + 0.5) * s };
+  redraw();
+}
+
+// The loupe: 4x the view's magnification at the cursor (at least 2 screen px per photo px).
+function drawLoupe(cx, cy) {
+  const L = $("loupe");
+  if (!S.preview || cx === null) { L.style.display = "none"; return; }
+  const [x, y] = canvasToPhoto(cx, cy);
+  const s = Math.max(2, S.view.s * 4), R = L.width / 2;
+  const v = { s, ox: R - (x + 0.5) * s, oy: R - (y + 0.5) * s };
+  const ctx = L.getContext("2d");
+  drawScene(ctx, v, L.width, L.height, S.crop);
+  ctx.strokeStyle = "#fff"; ctx.lineWidth = 1;
+  ctx.beginPath(); ctx.moveTo(R - 20, R); ctx.lineTo(R + 20, R); ctx.moveTo(R, R - 20); ctx.lineTo(R, R + 20); ctx.stroke();
+  const c = $("view");
+  L.style.left = `${cx + 24 + L.width > c.clientWidth ? cx - 24 - L.width : cx + 24}px`;
+  L.style.top = `${Math.max(0, Math.min(c.clientHeight - L.height, cy - L.height / 2))}px`;
+  L.style.display = "block";
+}
+
+// ------------------------------------------------------------------ interaction
+
+function canvasPoint(ev) {
+  const r = $("view").getBoundingClientRect();
+  return [ev.clientX - r.left, ev.clientY - r.top];
+}
+
+function nearestEnd(cx, cy, maxPx) {
+  let best = -1, bestD = maxPx;
+  S.ends.forEach((e, i) => {
+    if (!e) return;
+    const [x, y] = photoToCanvas(e[0], e[1]);
+    const d = Math.hypot(x - cx, y - cy);
+    if (d <= bestD) { best = i; bestD = d; }
+  });
+  return best;
+}
+
+function setEnd(i, xy) {
+  S.ends[i] = [Math.min(S.W - 0.5, Math.max(-0.5, xy[0])), Math.min(S.H - 0.5, Math.max(-0.5, xy[1]))];
+  endsToInputs();
+  markStale();
+}
+
+function endsToInputs() {
+  S.ends.forEach((e, i) => {
+    $(`x${i + 1}`).value = e ? e[0].toFixed(2) : "";
+    $(`y${i + 1}`).value = e ? e[1].toFixed(2) : "";
+  });
+}
+
+function inputsToEnds() {
+  [0, 1].forEach((i) => {
+    const x = parseFloat($(`x${i + 1}`).value), y = parseFloat($(`y${i + 1}`).value);
+    S.ends[i] = Number.isFinite(x) && Number.isFinite(y) ? [x, y] : null;
+  });
+  markStale();
+  redraw();
+}
+
+function markStale() {
+  if (S.result && !S.resultStale) {
+    S.resultStale = true;
+    $("result").classList.add("stale");
+  }
+}
+
+function setupViewer() {
+  const c = $("view");
+  c.addEventListener("pointerdown", (ev) => {
+    if (!S.preview) return;
+    c.setPointerCapture(ev.pointerId);
+    const [cx, cy] = canvasPoint(ev);
+    const i = nearestEnd(cx, cy, 10);
+    S.drag = i >= 0 ? { kind: "end", i } : { kind: "pan", x: cx, y: cy, v: Object.assign({}, S.view), moved: false };
+  });
+  c.addEventListener("pointermove", (ev) => {
+    const [cx, cy] = canvasPoint(ev);
+    if (S.preview) {
+      const [x, y] = canvasToPhoto(cx, cy);
+      $("cursor").textContent = `x ${x.toFixed(2)}  y ${y.toFixed(2)}`;
+    }
+    const d = S.drag;
+    if (d && d.kind === "end") { setEnd(d.i, canvasToPhoto(cx, cy)); redraw(); }
+    else if (d && d.kind === "pan") {
+      if (Math.hypot(cx - d.x, cy - d.y) > 3) d.moved = true;
+      if (d.moved) { S.view = { s: d.v.s, ox: d.v.ox + cx - d.x, oy: d.v.oy + cy - d.y }; redraw(); }
+    }
+    drawLoupe(d && d.kind === "pan" && d.moved ? null : cx, cy);
+  });
+  c.addEventListener("pointerup", (ev) => {
+    const d = S.drag; S.drag = null;
+    if (!d || !S.preview) return;
+    const [cx, cy] = canvasPoint(ev);
+    if (d.kind === "pan" && !d.moved) {
+      // A click: the first missing end, else the nearer one moves here.
+      const xy = canvasToPhoto(cx, cy);
+      let i = S.ends[0] ? (S.ends[1] ? -1 : 1) : 0;
+      if (i < 0) {
+        const dist = S.ends.map((e) => Math.hypot(e[0] - xy[0], e[1] - xy[1]));
+        i = dist[0] <= dist[1] ? 0 : 1;
+      }
+      setEnd(i, xy);
+      redraw();
+    }
+  });
+  c.addEventListener("pointerleave", () => drawLoupe(null, null));
+  c.addEventListener("wheel", (ev) => {
+    ev.preventDefault();
+    const [cx, cy] = canvasPoint(ev);
+    zoomAt(cx, cy, Math.pow(1.2, -ev.deltaY / 100));
+  }, { passive: false });
+  window.addEventListener("resize", () => { if (S.preview) redraw(); });
+  $("fit").onclick = () => S.preview && fitView();
+  $("zoom1").onclick = () => {
+    if (!S.preview) return;
+    zoomAt(c.clientWidth / 2, c.clientHeight / 2, 1 / S.view.s);
+  };
+  for (const id of ["x1", "y1", "x2", "y2"]) $(id).addEventListener("change", inputsToEnds);
+  for (const id of ["r1", "r2", "range-sigma", "click-sigma", "roll", "pitch", "level-sigma", "camera", "uncertainty"]) {
+    $(id).addEventListener("change", markStale);
+  }
+}
+
+// ------------------------------------------------------------------ folder view
+
+async function refreshFiles() {
+  const f = await apiJSON("/api/files");
+  S.files = f;
+  $("folder").textContent = f.folder;
+  const photos = $("photos");
+  photos.replaceChildren(...f.photos.map((p) => {
+    const li = document.createElement("li");
+    li.textContent = p.path + (p.size ? `  (${p.size[0]}×${p.size[1]})` : "");
+    li.dataset.path = p.path;
+    li.className = p.path === S.photo ? "current" : "";
+    li.onclick = () => openPhoto(p.path, true).catch((e) => showError(e.message));
+    return li;
+  }));
+  const recs = $("records");
+  recs.replaceChildren(...f.records.map((r) => {
+    const li = document.createElement("li");
+    li.dataset.path = r.path;
+    const badge = document.createElement("span");
+    badge.className = `badge ${statusClass(r.status)}`;
+    badge.textContent = r.status + (r.status === "ok" && r.sag_m != null ? ` ${r.sag_m.toFixed(3)} m` : "");
+    li.append(document.createTextNode(r.path + " "), badge);
+    li.title = r.message || "";
+    li.className = r.path === S.recordPath ? "current" : "";
+    li.onclick = () => openRecord(r.path).catch((e) => showError(e.message));
+    return li;
+  }));
+  const sel = $("camera"), keep = sel.value;
+  const opts = f.cameras.map((p) => new Option(p, p));
+  if (S.base && typeof S.base.camera === "object" && S.base.camera) opts.unshift(new Option("(the record's own camera)", "__inline__"));
+  if (!opts.length) opts.push(new Option("(no camera file in the folder: calibrate one)", ""));
+  sel.replaceChildren(...opts);
+  if ([...sel.options].some((o) => o.value === keep)) sel.value = keep;
+  $("calib-photos").replaceChildren(...f.photos.map((p) => {
+    const l = document.createElement("label");
+    l.style.display = "block";
+    const cb = document.createElement("input");
+    cb.type = "checkbox"; cb.value = p.path;
+    l.append(cb, document.createTextNode(" " + p.path));
+    return l;
+  }));
+}
+
+function statusClass(s) {
+  return s === "ok" ? "ok" : s === "error" ? "error" : s === "not measured" ? "" : "refused";
+}
+
+async function openPhoto(path, fresh) {
+  showError("");
+  if (fresh) {
+    S.base = {}; S.recordPath = null; S.ends = [null, null]; endsToInputs(); clearResult();
+    $("record-path").value = ""; $("saved").textContent = "";
+  }
+  const { bitmap, headers } = await bitmapOf(`/api/photo?path=${encodeURIComponent(path)}`);
+  S.photo = path;
+  S.W = parseInt(headers.get("X-Image-Width"), 10);
+  S.H = parseInt(headers.get("X-Image-Height"), 10);
+  S.preview = bitmap; S.pscale = bitmap.width / S.W; S.crop = null;
+  for (const li of $("photos").children) li.classList.toggle("current", li.dataset.path === path);
+  fitView();
+}
+
+async function openRecord(path) {
+  showError("");
+  const r = await apiJSON(`/api/record?path=${encodeURIComponent(path)}`);
+  const rec = r.record;
+  if (typeof rec.image !== "string") throw new Error(`record ${path} names no photo ('image')`);
+  await openPhoto(rec.image, false);
+  S.base = rec; S.recordPath = r.path;
+  $("record-path").value = r.path;
+  const e = Array.isArray(rec.ends_px) ? rec.ends_px : [];
+  S.ends = [0, 1].map((i) => (Array.isArray(e[i]) && e[i].length === 2 ? e[i].map(Number) : null));
+  endsToInputs();
+  const rg = Array.isArray(rec.ranges_m) ? rec.ranges_m : [];
+  $("r1").value = rg[0] ?? ""; $("r2").value = rg[1] ?? "";
+  $("range-sigma").value = listText(rec.range_sigma_m, 0.05);
+  $("click-sigma").value = rec.click_sigma_px ?? 2.0;
+  $("roll").value = rec.roll_deg ?? 0; $("pitch").value = rec.pitch_deg ?? 0;
+  $("level-sigma").value = listText(rec.level_sigma_deg, "0.2, 0.2");
+  await refreshFiles();
+  $("camera").value = typeof rec.camera === "string" ? rec.camera : "__inline__";
+  if (r.result) showResult(r.result, null); else clearResult();
+  redraw();
+}
+
+function listText(v, dflt) {
+  if (v === undefined || v === null) return String(dflt);
+  return Array.isArray(v) ? v.join(", ") : String(v);
+}
+
+// ------------------------------------------------------------------ record <-> page
+
+function numberOrNull(id) {
+  const t = $(id).value.trim();
+  return t === "" ? null : Number(t);
+}
+
+function numberOrList(id) {
+  const parts = $(id).value.split(/[,\s]+/).filter((t) => t !== "").map(Number);
+  return parts.length === 1 ? parts[0] : parts;
+}
+
+// The record object the page sends: the opened record's fields (unknown
+// ones kept, so that their warnings show) overridden by the page's inputs.
+function recordFromPage() {
+  const rec = Object.assign({}, S.base);
+  rec.image = S.photo;
+  const cam = $("camera").value;
+  if (cam && cam !== "__inline__") rec.camera = cam;
+  else if (cam !== "__inline__") delete rec.camera;
+  rec.ends_px = S.ends.map((e) => (e ? [e[0], e[1]] : null));
+  rec.ranges_m = [numberOrNull("r1"), numberOrNull("r2")];
+  rec.click_sigma_px = numberOrNull("click-sigma");
+  rec.range_sigma_m = numberOrList("range-sigma");
+  rec.roll_deg = numberOrNull("roll");
+  rec.pitch_deg = numberOrNull("pitch");
+  rec.level_sigma_deg = numberOrList("level-sigma");
+  for (const k of Object.keys(rec)) if (rec[k] === null && k !== "ends_px" && k !== "ranges_m") delete rec[k];
+  return rec;
+}
+
+function checkReady() {
+  if (!S.photo) return "choose a photo first";
+  if (!S.ends[0] || !S.ends[1]) return "click both attachment points on the photo first";
+  if (!$("camera").value) return "choose a camera file (or calibrate one from chessboard photos)";
+  return null;
+}
+
+// ------------------------------------------------------------------ results
+
+function clearResult() {
+  S.result = null; S.resultStale = false;
+  $("result").classList.remove("stale");
+  for (const id of ["status", "sag", "message", "timing", "result-json"]) $(id).textContent = "";
+  $("status").className = "badge";
+  $("warnings").replaceChildren(); $("budget").replaceChildren();
+  $("sag").removeAttribute("data-sag-m");
+  for (let i = 0; i < 3; i++) { const c = $(`inset${i}`); c.getContext("2d").clearRect(0, 0, c.width, c.height); }
+}
+
+// The CLI's summary line (sagjax.cli._summary_line), less the record's name.
+function sagText(d) {
+  if (d.status !== "ok" || d.sag_m == null) return "";
+  let s = `sag ${d.sag_m.toFixed(3)} m`;
+  if (d.interval_95_m) s += `, 95 % interval ${d.interval_95_m[0].toFixed(3)}-${d.interval_95_m[1].toFixed(3)} m`;
+  if (d.sag_std_m != null) s += ` (std ${(d.sag_std_m * 100).toFixed(1)} cm)`;
+  return s;
+}
+
+function showResult(d, seconds) {
+  S.result = d; S.resultStale = false;
+  $("result").classList.remove("stale");
+  $("status").textContent = d.status;
+  $("status").className = `badge ${statusClass(d.status)}`;
+  $("timing").textContent = seconds != null ? `answered in ${seconds.toFixed(2)} s` : "saved result";
+  $("sag").textContent = sagText(d);
+  if (d.sag_m != null) $("sag").dataset.sagM = String(d.sag_m); else $("sag").removeAttribute("data-sag-m");
+  const diag = d.diagnostics || {};
+  let msg = d.message || "";
+  if (d.status === "ok" && diag.span_m) {
+    msg += `\n[${d.method}, ${d.model}, wire seen along ${Math.round(100 * diag.support_fraction)} % of the curve, span ${diag.span_m.toFixed(2)} m]`;
+  }
+  $("message").textContent = msg;
+  $("warnings").replaceChildren(...(d.warnings || []).map((w) => {
+    const li = document.createElement("li"); li.textContent = `warning: ${w}`; return li;
+  }));
+  showBudget(d.budget || []);
+  $("result-json").textContent = JSON.stringify(d, null, 1);
+  redraw();
+  drawInsets(d).catch(() => {});
+}
+
+function showBudget(rows) {
+  const top = rows.slice().sort((a, b) => b.contribution_m - a.contribution_m).slice(0, 8);
+  const max = Math.max(1e-12, ...top.map((r) => r.contribution_m));
+  const out = top.length ? [Object.assign(document.createElement("h2"), { textContent: "uncertainty budget (sag, mm)" })] : [];
+  for (const r of top) {
+    const row = document.createElement("div"); row.className = "row";
+    const name = document.createElement("span"); name.textContent = r.input;
+    const bar = document.createElement("div"); bar.className = "bar";
+    bar.style.width = `${(100 * r.contribution_m) / max}%`;
+    const val = document.createElement("span"); val.textContent = (1000 * r.contribution_m).toFixed(1);
+    row.append(name, bar, val); out.push(row);
+  }
+  $("budget").replaceChildren(...out);
+}
+
+// Insets as in the overlay picture: both ends and the point of largest sag,
+// from full-resolution crops.
+function sagPoint(curve, ends) {
+  const [[x1, y1], [x2, y2]] = ends;
+  let best = 0, bestD = -Infinity;
+  curve.forEach(([x, y], i) => {
+    const t = Math.min(1, Math.max(0, (x - x1) / (x2 - x1 + 1e-12)));
+    const d = y - (y1 + t * (y2 - y1));
+    if (d > bestD) { bestD = d; best = i; }
+  });
+  return curve[best];
+}
+
+async function drawInsets(d) {
+  const curve = d.curve_px || [];
+  const used = d.ends_px && d.ends_px.every((p) => p.every(Number.isFinite)) ? d.ends_px : null;
+  if (!used || curve.length < 2) return;
+  const spots = [used[0], sagPoint(curve, used), used[1]];
+  const half = Math.max(12, 0.012 * Math.max(S.W, S.H));
+  await Promise.all(spots.map(async ([px, py], i) => {
+    const c = $(`inset${i}`);
+    const x0 = Math.max(0, Math.floor(px - 1.5 * half)), y0 = Math.max(0, Math.floor(py - half));
+    const w = Math.ceil(3 * half), h = Math.ceil(2 * half);
+    const q = `path=${encodeURIComponent(S.photo)}&x=${x0}&y=${y0}&w=${w}&h=${h}&max_px=600`;
+    const { bitmap, headers } = await bitmapOf(`/api/crop?${q}`);
+    const [cx0, cy0, cw, ch] = headers.get("X-Crop").split(",").map(Number);
+    const crop = { bitmap, x0: cx0, y0: cy0, w: cw, h: ch };
+    const s = c.width / (3 * half);
+    const v = { s, ox: c.width / 2 - (px + 0.5) * s, oy: c.height / 2 - (py + 0.5) * s };
+    drawScene(c.getContext("2d"), v, c.width, c.height, crop);
+  }));
+}
+
+// ------------------------------------------------------------------ actions
+
+async function measure() {
+  showError("");
+  const why = checkReady();
+  if (why) { showError(why); return; }
+  const rec = recordFromPage();
+  rec.uncertainty = $("uncertainty").value;
+  $("measure").disabled = true; S.measuring = true;
+  $("status").textContent = "measuring…"; $("status").className = "badge busy";
+  const t0 = performance.now();
+  try {
+    const d = await postJSON("/api/measure", rec);
+    showResult(d, (performance.now() - t0) / 1000);
+  } catch (e) {
+    $("status").textContent = ""; $("status").className = "badge";
+    showError(e.message);
+  } finally {
+    $("measure").disabled = false; S.measuring = false;
+  }
+}
+
+async function save() {
+  showError("");
+  const why = checkReady();
+  if (why) { showError(why); return; }
+  const rec = recordFromPage();
+  rec.uncertainty = $("uncertainty").value;
+  const body = { record: rec, path: $("record-path").value.trim() || undefined, overwrite: false };
+  $("save").disabled = true;
+  try {
+    let r;
+    try {
+      r = await postJSON("/api/save", body);
+    } catch (e) {
+      if (e.status !== 409 || !window.confirm(e.message)) throw e;
+      r = await postJSON("/api/save", Object.assign(body, { overwrite: true }));
+    }
+    S.recordPath = r.path; S.base = Object.assign({}, rec); delete S.base.uncertainty;
+    $("record-path").value = r.path;
+    $("saved").textContent = `saved ${r.path}, ${r.result_path}` + (r.plot ? `, ${r.plot}` : "");
+    showResult(r.result, null);
+    await refreshFiles();
+  } catch (e) {
+    showError(e.message);
+  } finally {
+    $("save").disabled = false;
+  }
+}
+
+async function upload(file) {
+  showError("");
+  try {
+    const r = await apiJSON(`/api/upload?name=${encodeURIComponent(file.name)}`, { method: "PUT", body: file });
+    await refreshFiles();
+    await openPhoto(r.path, true);
+  } catch (e) { showError(e.message); }
+}
+
+async function calibrateCamera() {
+  showError("");
+  const images = [...$("calib-photos").querySelectorAll("input:checked")].map((cb) => cb.value);
+  $("calibrate").disabled = true;
+  $("calib-summary").textContent = "calibrating…";
+  try {
+    const r = await postJSON("/api/calibrate", {
+      images, board: $("board").value, square_mm: Number($("square-mm").value), out: $("calib-out").value,
+    });
+    $("calib-summary").textContent = `wrote ${r.camera}\n${r.summary}`;
+    await refreshFiles();
+    $("camera").value = r.camera;
+    markStale();
+  } catch (e) {
+    $("calib-summary").textContent = ""; showError(e.message);
+  } finally { $("calibrate").disabled = false; }
+}
+
+async function pollWarm() {
+  try {
+    const st = await apiJSON("/api/status");
+    const w = $("warm");
+    if (st.warm) {
+      w.textContent = "ready"; w.className = "badge ok";
+      w.title = st.warm_up.note + (st.warm_up.seconds != null ? ` (${st.warm_up.seconds.toFixed(1)} s)` : "");
+      document.body.dataset.warm = "1";
+      return;
+    }
+    const sizes = (st.warm_up.sizes || []).map((s) => `${s[0]}×${s[1]}`).join(", ");
+    w.textContent = `warming up${sizes ? " for " + sizes : ""}…`;
+  } catch (e) { showError(e.message); return; }
+  setTimeout(pollWarm, 1000);
+}
+
+// ------------------------------------------------------------------ start
+
+window.sagjax = { imageToClient, clientToImage, photoToCanvas, canvasToPhoto, state: S, recordFromPage, openRecord, openPhoto };
+
+setupViewer();
+$("measure").onclick = measure;
+$("save").onclick = save;
+$("calibrate").onclick = calibrateCamera;
+$("upload").onchange = (ev) => ev.target.files[0] && upload(ev.target.files[0]);
+refreshFiles().then(() => {
+  document.body.dataset.loaded = "1";
+  const sel = $("camera");
+  if (sel.options.length === 1) sel.value = sel.options[0].value;
+}).catch((e) => showError(e.message));
+pollWarm();
