@@ -75,9 +75,13 @@ def _bind(host: str, port: int) -> socket.socket:
     """A listening socket, so that a busy port is a clear error before start-up."""
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_STREAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind((host.strip("[]"), port))
-    sock.listen(64)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((host.strip("[]"), port))
+        sock.listen(64)
+    except OSError:
+        sock.close()
+        raise
     sock.set_inheritable(True)
     return sock
 

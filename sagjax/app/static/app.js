@@ -401,6 +401,7 @@ async function openPhoto(path, fresh) {
 
 async function openRecord(path) {
   showError("");
+  delete document.body.dataset.record;
   const r = await apiJSON(`/api/record?path=${encodeURIComponent(path)}`);
   const rec = r.record;
   if (typeof rec.image !== "string") throw new Error(`record ${path} names no photo ('image')`);
@@ -420,6 +421,7 @@ async function openRecord(path) {
   $("camera").value = typeof rec.camera === "string" ? rec.camera : "__inline__";
   if (r.result) showResult(r.result, null); else clearResult();
   redraw();
+  document.body.dataset.record = r.path; // opened: for tests and for the eye (the list)
 }
 
 function listText(v, dflt) {
@@ -498,6 +500,9 @@ function showResult(d, seconds) {
   let msg = d.message || "";
   if (d.status === "ok" && diag.span_m) {
     msg += `\n[${d.method}, ${d.model}, wire seen along ${Math.round(100 * diag.support_fraction)} % of the curve, span ${diag.span_m.toFixed(2)} m]`;
+  }
+  if (d.status !== "ok" && (diag.segments || []).length) {
+    msg += "\n\nOn the photo, the curve is green where it lies on the wire, orange where it runs beside one, red dashed where no wire is seen.";
   }
   $("message").textContent = msg;
   $("warnings").replaceChildren(...(d.warnings || []).map((w) => {

@@ -1,0 +1,466 @@
+"""`sagjax app`: the JSON API (paths outside FOLDER, uploads, a missing camera,
+a record with a typo, the token) and the page in a real browser (Debian's
+chromium driven by Playwright): click the ends, measure, compare with the CLI,
+save, reopen.
+
+One uvicorn server runs in a thread of this process for the whole module, so
+JAX compiles the estimator once (for the demo's 1600 x 1200 photo, the size
+test_cli.py measures too). The browser tests skip when /usr/bin/chromium is
+missing, unless SAGJAX_REQUIRE_BROWSER=1 (set by .ci/run), where they fail.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import shutil
+import socket
+import threading
+import time
+import urllib.error
+import urllib.parse
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from sagjax import cli
+from sagjax.app import _paths as P
+from sagjax.app._cli import is_loopback
+from sagjax.samples import demo_record_path
+
+uvicorn = pytest.importorskip("uvicorn")
+from sagjax.app import create_app  # noqa: E402
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+UPLOAD_LIMIT = 1_000_000  # small, so that the size check is cheap to test
+# The first measurement of the demo's size compiles (25-55 s on 2 busy cores).
+WARM_TIMEOUT_S = 600
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+@contextlib.contextmanager
+def serve(app):
+    """Run `app` under uvicorn on a free loopback port in a thread; yields its URL."""
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    sock.listen(16)
+    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="on"))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    deadline = time.time() + 30
+    while not server.started:
+        assert thread.is_alive() and time.time() < deadline, "uvicorn did not start"
+        time.sleep(0.05)
+    try:
+        yield f"http://127.0.0.1:{sock.getsockname()[1]}"
+    finally:
+        server.should_exit = True
+        thread.join(15)
+        sock.close()
+
+
+def request(url: str, data=None, *, method=None, headers=None) -> tuple[int, dict | bytes]:
+    """(HTTP status, JSON body or bytes) without raising for 4xx/5xx."""
+    if isinstance(data, (dict, list)):
+        data = json.dumps(data).encode()
+    req = urllib.request.Request(url, data=data, method=method, headers=headers or {})
+    try:
+        with urllib.request.urlopen(req, timeout=WARM_TIMEOUT_S) as r:
+            status, body, ctype = r.status, r.read(), r.headers.get("content-type", "")
+    except urllib.error.HTTPError as e:
+        status, body, ctype = e.code, e.read(), e.headers.get("content-type", "")
+    return status, json.loads(body) if "json" in ctype else body
+
+
+def demo_folder(folder: Path) -> dict:
+    """The bundled demo as a crew's folder: photo.jpg, camera.json and
+    record.json (camera by file name); returns the record dict."""
+    src = demo_record_path()
+    rec = json.loads(src.read_text())
+    shutil.copy(src.parent / rec["image"], folder / "photo.jpg")
+    (folder / "camera.json").write_text(json.dumps(rec.pop("camera")))
+    rec.update(image="photo.jpg", camera="camera.json")
+    (folder / "record.json").write_text(json.dumps(rec, indent=1))
+    return rec
+
+
+def comparable(d: dict) -> dict:
+    """A result without what differs between two runs of one record: where
+    the record came from (its label) and the timings."""
+    d = json.loads(json.dumps(d))
+    for key in ("record", "plot", "plot_profile", "plot_budget"):
+        d.pop(key, None)
+    d.get("diagnostics", {}).pop("timings_s", None)
+    return d
+
+
+def cli_json(record_path: Path) -> dict:
+    """`sagjax measure RECORD --json` in this process (warm, no persistent cache)."""
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        cli.main(["measure", str(record_path), "--json", "--no-cache"])
+    return json.loads(out.getvalue().splitlines()[-1])
+
+
+# ----------------------------------------------------------------------------- fixtures
+
+
+@pytest.fixture(scope="module")
+def app_folder(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("crew")
+    demo_folder(folder)
+    (folder / "notes.txt").write_text("not a photo")
+    outside = tmp_path_factory.mktemp("outside")
+    (outside / "secret.json").write_text(json.dumps({"fx": 1}))
+    shutil.copy(folder / "photo.jpg", outside / "other.jpg")
+    (folder / "link_out.jpg").symlink_to(outside / "other.jpg")
+    (folder / "link_dir").symlink_to(outside, target_is_directory=True)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def server(app_folder):
+    app = create_app(app_folder, warm_up=True, max_upload_bytes=UPLOAD_LIMIT)
+    with serve(app) as url:
+        yield url
+
+
+@pytest.fixture(scope="module")
+def warm(server):
+    """The server once its start-up compilation is done."""
+    deadline = time.time() + WARM_TIMEOUT_S
+    while True:
+        status, st = request(f"{server}/api/status")
+        assert status == 200
+        if st["warm"]:
+            return st
+        assert time.time() < deadline, st
+        time.sleep(0.5)
+
+
+# ----------------------------------------------------------------------------- paths
+
+
+def test_inside_refuses_paths_that_leave_the_folder(tmp_path):
+    root = tmp_path.resolve()
+    (root / "a.jpg").write_bytes(b"x")
+    assert P.inside(root, "a.jpg") == root / "a.jpg"
+    for bad, why in [
+        ("../a.jpg", "'..'"),
+        ("sub/../../a.jpg", "'..'"),
+        ("/etc/passwd", "absolute"),
+        ("C:\\x.jpg", "absolute"),
+        ("", "relative"),
+        ("missing.jpg", "not found"),
+    ]:
+        with pytest.raises(P.PathError, match=why):
+            P.inside(root, bad)
+
+
+def test_free_name_never_reuses_a_file(tmp_path):
+    (tmp_path / "p.jpg").write_bytes(b"x")
+    (tmp_path / "p-2.jpg").write_bytes(b"x")
+    assert P.free_name(tmp_path, "p.jpg").name == "p-3.jpg"
+    assert P.free_name(tmp_path, "q.jpg").name == "q.jpg"
+
+
+def test_loopback_hosts():
+    assert is_loopback("127.0.0.1") and is_loopback("localhost") and is_loopback("::1")
+    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.5")
+
+
+# ----------------------------------------------------------------------------- API
+
+
+def test_api_lists_the_folder(server):
+    status, f = request(f"{server}/api/files")
+    assert status == 200
+    assert [p["path"] for p in f["photos"]] == ["photo.jpg"]  # the symlinks out are not listed
+    assert f["photos"][0]["size"] == [1600, 1200]
+    assert [r["path"] for r in f["records"]] == ["record.json"]
+    assert f["records"][0]["status"] == "not measured"
+    assert f["cameras"] == ["camera.json"]
+
+
+@pytest.mark.parametrize(
+    "path, why",
+    [
+        ("../outside/other.jpg", "'..'"),
+        ("/etc/passwd", "absolute"),
+        ("link_out.jpg", "symbolic link"),
+        ("link_dir/other.jpg", "symbolic link"),
+    ],
+)
+def test_api_refuses_paths_outside_the_folder(server, path, why):
+    q = urllib.parse.quote(path)
+    for url in (f"{server}/api/photo?path={q}", f"{server}/api/record?path={q}"):
+        status, body = request(url)
+        assert status == 403 and why in body["error"], body
+    status, body = request(
+        f"{server}/api/measure",
+        {"image": path, "camera": "camera.json", "ends_px": [[1, 1], [500, 1]], "ranges_m": [9, 9]},
+    )
+    assert status == 403 and why in body["error"], body
+
+
+def test_api_refuses_a_camera_outside_the_folder(server, app_folder):
+    rec = json.loads((app_folder / "record.json").read_text())
+    for camera in ("link_dir/secret.json", "../secret.json"):
+        status, body = request(f"{server}/api/measure", dict(rec, camera=camera))
+        assert status == 403 and "camera" in body["error"], body
+
+
+def test_api_save_refuses_to_write_outside_the_folder(server, app_folder):
+    rec = json.loads((app_folder / "record.json").read_text())
+    for path in ("../evil.record.json", "link_dir/evil.record.json"):
+        status, body = request(f"{server}/api/save", {"record": rec, "path": path})
+        assert status == 403, body
+    assert not (app_folder.parent / "evil.record.json").exists()
+
+
+def test_api_upload_checks_type_and_size(server, app_folder):
+    url = f"{server}/api/upload?name="
+    status, body = request(url + "notes.jpg", b"this is text, not a photo", method="PUT")
+    assert status == 415 and "not a photo" in body["error"], body
+    status, body = request(url + "big.jpg", b"\xff\xd8\xff" + bytes(UPLOAD_LIMIT), method="PUT")
+    assert status == 413 and "limit" in body["error"], body
+    status, body = request(url + "broken.jpg", b"\xff\xd8\xff\xe0garbage", method="PUT")
+    assert status == 415 and "cannot be read" in body["error"], body
+    photo = (app_folder / "photo.jpg").read_bytes()
+    status, body = request(url + "..%2Fphoto.jpg", photo, method="PUT")
+    assert status == 200 and body["path"] == "photo-2.jpg", body  # never replaces a file
+    assert (app_folder / "photo-2.jpg").read_bytes() == photo
+    (app_folder / "photo-2.jpg").unlink()
+    assert not list(app_folder.glob("big*")) and not list(app_folder.glob("notes.jpg"))
+
+
+def test_api_measure_answers_what_the_cli_prints(warm, server, app_folder):
+    rec = json.loads((app_folder / "record.json").read_text())
+    status, d = request(f"{server}/api/measure", rec)
+    assert status == 200 and d["status"] == "ok", d
+    assert comparable(d) == comparable(cli_json(app_folder / "record.json"))
+
+
+def test_api_measure_a_missing_camera(warm, server, app_folder):
+    rec = json.loads((app_folder / "record.json").read_text())
+    status, d = request(f"{server}/api/measure", dict(rec, camera="no_such_camera.json"))
+    assert status == 200 and d["status"] == "error", d
+    assert "no_such_camera.json" in d["message"]
+    status, d = request(f"{server}/api/measure", {k: v for k, v in rec.items() if k != "camera"})
+    assert d["status"] == "error" and "camera" in d["message"], d
+
+
+def test_api_measure_a_record_with_a_typo_warns(warm, server, app_folder):
+    rec = json.loads((app_folder / "record.json").read_text())
+    rec["click_sigma"] = rec.pop("click_sigma_px")
+    status, d = request(f"{server}/api/measure", dict(rec, uncertainty="none"))
+    assert status == 200 and d["status"] == "ok", d
+    assert any("'click_sigma'" in w and "click_sigma_px" in w for w in d["warnings"]), d
+
+
+def test_api_bad_requests_get_a_message(server):
+    status, body = request(f"{server}/api/measure", b"{not json", method="POST")
+    assert status == 400 and "JSON" in body["error"]
+    status, body = request(f"{server}/api/measure", {"image": "photo.jpg", "uncertainty": "lots"})
+    assert status == 400 and "uncertainty" in body["error"]
+    status, body = request(f"{server}/api/crop?path=photo.jpg&x=5000&y=0&w=10&h=10")
+    assert status == 400 and "outside" in body["error"]
+    status, body = request(f"{server}/api/photo?path=notes.txt")
+    assert status == 400 and "notes.txt" in body["error"], body
+
+
+def test_api_refuses_another_host_name(server):
+    # A page of another site reaching this port through its own DNS name.
+    status, body = request(f"{server}/api/files", headers={"Host": "evil.example:80"})
+    assert status == 403 and "127.0.0.1" in body["error"]
+
+
+def test_token_is_required_when_set(app_folder):
+    with serve(create_app(app_folder, token="s3cret", warm_up=False)) as url:
+        assert request(f"{url}/api/files")[0] == 401
+        assert request(f"{url}/")[0] == 401
+        assert request(f"{url}/api/files?token=wrong")[0] == 401
+        assert request(f"{url}/api/files?token=s3cret")[0] == 200
+        assert request(f"{url}/api/files", headers={"X-Sagjax-Token": "s3cret"})[0] == 200
+        assert request(f"{url}/static/app.js")[0] == 200  # the page's own code
+
+
+def test_cli_app_errors_are_one_line(tmp_path, capsys):
+    assert cli.main(["app", str(tmp_path / "nope"), "--no-browser"]) == 1
+    assert "does not exist" in capsys.readouterr().err
+    busy = socket.socket()
+    busy.bind(("127.0.0.1", 0))
+    busy.listen(1)
+    port = busy.getsockname()[1]
+    try:
+        assert cli.main(["app", str(tmp_path), "--no-browser", "--port", str(port)]) == 1
+    finally:
+        busy.close()
+    err = capsys.readouterr().err
+    assert "--port" in err and "Traceback" not in err
+
+
+# ----------------------------------------------------------------------------- browser
+
+
+@pytest.fixture(scope="module")
+def browser():
+    if not CHROMIUM.exists():
+        why = f"{CHROMIUM} is missing (apt-get install chromium)"
+        if os.environ.get("SAGJAX_REQUIRE_BROWSER") == "1":
+            pytest.fail(f"SAGJAX_REQUIRE_BROWSER=1 but {why}")
+        pytest.skip(why)
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser, warm, server):
+    pg = browser.new_page(viewport={"width": 1400, "height": 900})
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.goto(server + "/")
+    pg.wait_for_selector("body[data-loaded='1'][data-warm='1']", timeout=60_000)
+    yield pg
+    pg.close()
+    assert not errors, errors
+
+
+def screenshot(pg, name: str) -> None:
+    """Pictures for the README when SAGJAX_APP_SCREENSHOTS names a folder."""
+    out = os.environ.get("SAGJAX_APP_SCREENSHOTS")
+    if out:
+        pg.screenshot(path=str(Path(out) / name))
+
+
+def click_photo_point(pg, x: float, y: float) -> None:
+    """Click photo pixel (x, y) where the page's own transform puts it on screen."""
+    c = pg.evaluate(f"window.sagjax.imageToClient({x}, {y})")
+    pg.mouse.click(c["x"], c["y"])
+
+
+def wait_for_answer(pg) -> None:
+    pg.wait_for_function(
+        "!document.getElementById('measure').disabled && "
+        "document.getElementById('status').textContent !== ''",
+        timeout=120_000,
+    )
+
+
+def test_browser_click_measure_save_reopen(page, app_folder):
+    pg = page
+    rec = json.loads((app_folder / "record.json").read_text())
+    pg.click("#photos li[data-path='photo.jpg']")
+    pg.wait_for_function("window.sagjax.state.preview !== null")
+    for x, y in rec["ends_px"]:
+        click_photo_point(pg, x, y)
+    ends = pg.evaluate("window.sagjax.state.ends")
+    # A click lands within a screen pixel of the asked point: < 1.5 photo px at this zoom.
+    scale = float(pg.get_attribute("#view", "data-scale"))
+    for got, want in zip(ends, rec["ends_px"], strict=True):
+        assert abs(got[0] - want[0]) < 1 / scale and abs(got[1] - want[1]) < 1 / scale
+    pg.fill("#r1", str(rec["ranges_m"][0]))
+    pg.fill("#r2", str(rec["ranges_m"][1]))
+    pg.fill("#pitch", str(rec["pitch_deg"]))
+    pg.select_option("#camera", "camera.json")
+    pg.click("#measure")
+    wait_for_answer(pg)
+    assert pg.inner_text("#status") == "ok", pg.inner_text("#error")
+    page_json = json.loads(pg.text_content("#result-json"))
+    sag_text = pg.inner_text("#sag")
+    screenshot(pg, "app-measure.png")
+
+    # Save: the record in the README's format, the result JSON and the overlay.
+    pg.click("#save")
+    pg.wait_for_function("document.getElementById('saved').textContent.startsWith('saved')")
+    saved = app_folder / "photo.record.json"
+    for name in ("photo.record.json", "photo.result.json", "photo.overlay.png"):
+        assert (app_folder / name).is_file(), name
+    file_rec = json.loads(saved.read_text())
+    assert file_rec["image"] == "photo.jpg" and file_rec["camera"] == "camera.json"
+    assert file_rec["ends_px"] == ends
+    assert "uncertainty" not in file_rec
+
+    # The CLI on the saved record answers exactly what the page showed.
+    cli_d = cli_json(saved)
+    assert comparable(page_json) == comparable(cli_d)
+    assert comparable(json.loads((app_folder / "photo.result.json").read_text())) == comparable(cli_d)
+    code_out = io.StringIO()
+    with contextlib.redirect_stdout(code_out), contextlib.redirect_stderr(io.StringIO()):
+        cli.main(["measure", str(saved), "--no-cache"])
+    assert sag_text in code_out.getvalue(), (sag_text, code_out.getvalue())
+
+    # Saving again asks before replacing; "no" leaves the files as they were.
+    before = saved.read_text()
+    pg.once("dialog", lambda d: d.dismiss())
+    pg.click("#save")
+    pg.wait_for_function("document.getElementById('error').textContent.includes('exist')")
+    assert saved.read_text() == before
+
+    # Reopen: a fresh page, the record from the folder view.
+    pg.goto(pg.url)
+    pg.wait_for_selector("body[data-loaded='1']")
+    item = pg.locator("#records li[data-path='photo.record.json']")
+    assert "ok" in item.inner_text()
+    item.click()
+    pg.wait_for_selector("body[data-record='photo.record.json']")
+    assert pg.evaluate("window.sagjax.state.ends") == ends
+    assert float(pg.input_value("#r1")) == rec["ranges_m"][0]
+    assert float(pg.input_value("#r2")) == rec["ranges_m"][1]
+    assert float(pg.input_value("#pitch")) == rec["pitch_deg"]
+    assert pg.input_value("#camera") == "camera.json"
+    assert pg.inner_text("#sag") == sag_text  # the saved result, shown again
+    screenshot(pg, "app-reopen.png")
+
+
+def test_browser_shows_a_typo_warning_and_a_refusal(page, app_folder):
+    pg = page
+    rec = json.loads((app_folder / "record.json").read_text())
+    rec["range_sigma"] = rec.pop("range_sigma_m")
+    # End 2 clicked well off the attachment, into the sky: the curve cannot follow a wire.
+    rec["ends_px"][1] = [rec["ends_px"][1][0] - 40, rec["ends_px"][1][1] - 160]
+    (app_folder / "typo.json").write_text(json.dumps(rec))
+    pg.evaluate("window.sagjax.openRecord('typo.json')")
+    pg.wait_for_selector("body[data-record='typo.json']")
+    pg.click("#measure")
+    wait_for_answer(pg)
+    assert pg.inner_text("#status") != "ok"
+    assert "did you mean 'range_sigma_m'" in pg.inner_text("#warnings")
+    assert pg.inner_text("#sag") == ""  # a refusal has no number
+    assert pg.inner_text("#message")
+    screenshot(pg, "app-refusal.png")
+
+
+def test_browser_shows_bad_input_as_a_message(page):
+    pg = page
+    pg.click("#photos li[data-path='photo.jpg']")
+    pg.wait_for_function("window.sagjax.state.preview !== null")
+    pg.click("#measure")
+    assert "click both attachment points" in pg.inner_text("#error")
+    click_photo_point(pg, 100, 500)
+    click_photo_point(pg, 1400, 500)
+    pg.fill("#r1", "35170")  # millimetres typed as metres
+    pg.fill("#r2", "40")
+    pg.select_option("#camera", "camera.json")
+    pg.click("#measure")
+    wait_for_answer(pg)
+    assert pg.inner_text("#status") == "error"
+    assert "plausible range" in pg.inner_text("#message")
