@@ -345,10 +345,15 @@ def page(browser, warm, server):
 
 
 def screenshot(pg, name: str) -> None:
-    """Pictures for the README when SAGJAX_APP_SCREENSHOTS names a folder."""
+    """Pictures for the README when SAGJAX_APP_SCREENSHOTS names a folder
+    (`SAGJAX_APP_SCREENSHOTS=docs python -m pytest tests/test_app.py -k browser`),
+    as 256-colour PNGs to keep the repository small."""
     out = os.environ.get("SAGJAX_APP_SCREENSHOTS")
     if out:
-        pg.screenshot(path=str(Path(out) / name))
+        from PIL import Image
+
+        png = Image.open(io.BytesIO(pg.screenshot())).convert("RGB")
+        png.quantize(256, method=Image.Quantize.MEDIANCUT).save(Path(out) / name, optimize=True)
 
 
 def click_photo_point(pg, x: float, y: float) -> None:
@@ -402,7 +407,9 @@ def test_browser_click_measure_save_reopen(page, app_folder):
     # The CLI on the saved record answers exactly what the page showed.
     cli_d = cli_json(saved)
     assert comparable(page_json) == comparable(cli_d)
-    assert comparable(json.loads((app_folder / "photo.result.json").read_text())) == comparable(cli_d)
+    assert comparable(json.loads((app_folder / "photo.result.json").read_text())) == comparable(
+        cli_d
+    )
     code_out = io.StringIO()
     with contextlib.redirect_stdout(code_out), contextlib.redirect_stderr(io.StringIO()):
         cli.main(["measure", str(saved), "--no-cache"])
@@ -464,3 +471,34 @@ def test_browser_shows_bad_input_as_a_message(page):
     wait_for_answer(pg)
     assert pg.inner_text("#status") == "error"
     assert "plausible range" in pg.inner_text("#message")
+
+
+def test_api_calibrates_a_camera_from_the_folder(tmp_path):
+    import cv2
+    import numpy as np
+
+    from sagjax._chessboard import random_board_poses, render_chessboard
+
+    camera = {"fx": 560.0, "fy": 560.0, "cx": 321.0, "cy": 239.0, "width": 640, "height": 480,
+              "dist": [-0.05, 0.01, 0.0, 0.0, 0.0]}  # fmt: skip
+    rng = np.random.default_rng(7)
+    names = []
+    for i, (rvec, tvec) in enumerate(random_board_poses(8, rng, camera)):
+        names.append(f"board{i}.png")
+        cv2.imwrite(str(tmp_path / names[-1]), render_chessboard(camera, rvec, tvec, rng=rng))
+    (tmp_path / "camera.json").write_text("{}")  # a user's file: must not be replaced
+    with serve(create_app(tmp_path, warm_up=False)) as url:
+        status, body = request(f"{url}/api/calibrate", {"images": names[:2]})
+        assert status == 400 and "at least 3" in body["error"]
+        status, body = request(f"{url}/api/calibrate", {"images": ["../x.png", *names]})
+        assert status == 403
+        status, body = request(
+            f"{url}/api/calibrate", {"images": names, "board": "10x7", "square_mm": 21}
+        )
+        assert status == 200, body
+        assert body["camera"] == "camera-2.json" and "fx =" in body["summary"]
+        assert (tmp_path / "camera.json").read_text() == "{}"
+        cam = json.loads((tmp_path / "camera-2.json").read_text())
+        assert abs(cam["fx"] - camera["fx"]) < 0.02 * camera["fx"]
+        status, f = request(f"{url}/api/files")
+        assert "camera-2.json" in f["cameras"]

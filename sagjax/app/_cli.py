@@ -136,8 +136,10 @@ def run(args: argparse.Namespace) -> int:
             "address; share it only with the crew",
             flush=True,
         )
-    print("sagjax app: compiling the estimator for the folder's photo sizes (Ctrl-C stops)",
-          flush=True)
+    print(
+        "sagjax app: compiling the estimator for the folder's photo sizes (Ctrl-C stops)",
+        flush=True,
+    )
     if not args.no_browser:
         threading.Timer(1.0, webbrowser.open, args=(url,)).start()
     config = uvicorn.Config(app, log_level="warning", lifespan="on")

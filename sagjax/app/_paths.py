@@ -32,8 +32,10 @@ def inside(root: Path, rel: str, *, what: str = "path", must_exist: bool = True)
         raise PathError(f"{what}: give a file name relative to the app's folder, got {rel!r}.")
     if "\0" in rel:
         raise PathError(f"{what}: the name contains a NUL character.")
-    if PurePosixPath(rel).is_absolute() or PureWindowsPath(rel).is_absolute() or re.match(
-        r"^[A-Za-z]:", rel
+    if (
+        PurePosixPath(rel).is_absolute()
+        or PureWindowsPath(rel).is_absolute()
+        or re.match(r"^[A-Za-z]:", rel)
     ):
         raise PathError(
             f"{what} '{rel}' is absolute; the app reads and writes only inside its folder "

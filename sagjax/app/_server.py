@@ -180,6 +180,8 @@ def outputs_for(record_path: Path) -> dict[str, Path]:
         "plot": overlay,
         "plot_profile": overlay.with_name(overlay.stem + "_profile.png"),
         "plot_budget": overlay.with_name(overlay.stem + "_budget.png"),
+        "plot_posterior": overlay.with_name(overlay.stem + "_posterior.png"),
+        "plot_corner": overlay.with_name(overlay.stem + "_corner.png"),
     }
 
 
@@ -447,7 +449,7 @@ def _list_folder(root: Path, max_files: int = 2000) -> dict[str, Any]:
                 photos.append({"path": rel, "size": list(size) if size else None})
             elif low.endswith((".yml", ".yaml", ".xml")):
                 cameras.append(rel)
-            elif low.endswith(".json") and not low.endswith(".result.json"):
+            elif low.endswith(".json") and not low.endswith((".result.json", ".truth.json")):
                 try:
                     d = _read_json(real) if real.stat().st_size < 2_000_000 else None
                 except (OSError, ValueError, UnicodeDecodeError):
@@ -514,7 +516,9 @@ def _split_options(body: Any) -> tuple[dict, str]:
     rec = dict(body)
     uncertainty = rec.pop("uncertainty", "linear")
     if uncertainty not in UNCERTAINTY:
-        raise ApiError(f"'uncertainty' must be one of {', '.join(UNCERTAINTY)}, got {uncertainty!r}")
+        raise ApiError(
+            f"'uncertainty' must be one of {', '.join(UNCERTAINTY)}, got {uncertainty!r}"
+        )
     return rec, uncertainty
 
 
@@ -534,9 +538,7 @@ def _measure(state: AppState, body: Any, plot: Path | None, label: str | None = 
     _check_record_paths(state.root, rec)
     label = label or (rec["image"] if isinstance(rec.get("image"), str) else "record")
     with state.measure_lock:
-        return measure_to_dict(
-            rec, label, uncertainty=uncertainty, plot=plot, base_dir=state.root
-        )
+        return measure_to_dict(rec, label, uncertainty=uncertainty, plot=plot, base_dir=state.root)
 
 
 def _save(state: AppState, body: dict) -> dict:
@@ -579,8 +581,9 @@ def _save(state: AppState, body: dict) -> dict:
         )
     file_rec = _record_to_file_paths(root, rec_path.parent, rec_in)
     _write_text(rec_path, json.dumps(file_rec, indent=1) + "\n")
-    for key in ("plot", "plot_profile", "plot_budget"):
-        outs[key].unlink(missing_ok=True)  # stale companions of an earlier save
+    for key, p in outs.items():
+        if key.startswith("plot"):
+            p.unlink(missing_ok=True)  # stale companions of an earlier save (asked above)
     # Measured from the file just written, exactly as `sagjax measure --json
     # --plot` would measure it.
     from ..cli import measure_to_dict
@@ -617,9 +620,7 @@ def _store_upload(root: Path, fname: str, data: bytes) -> dict:
         raise ApiError("the upload is empty; choose a photo file")
     suffix = next((s for magic, s in _MAGIC.items() if data.startswith(magic)), None)
     if suffix is None:
-        raise ApiError(
-            f"'{fname}' is not a photo: the app takes JPEG, PNG, TIFF or BMP files", 415
-        )
+        raise ApiError(f"'{fname}' is not a photo: the app takes JPEG, PNG, TIFF or BMP files", 415)
     try:
         with Image.open(io.BytesIO(data)) as im:
             im.verify()
@@ -703,7 +704,9 @@ def _warm_up(state: AppState) -> None:
         state.warm_info["note"] = "warm"
     except Exception as e:  # warm-up is an optimisation: the app works without it
         log.warning("warm-up failed: %s", e)
-        state.warm_info["note"] = f"warm-up failed ({type(e).__name__}: {e}); first Measure compiles"
+        state.warm_info["note"] = (
+            f"warm-up failed ({type(e).__name__}: {e}); first Measure compiles"
+        )
     finally:
         state.warm_info["seconds"] = time.perf_counter() - t0
         state.warm.set()
@@ -737,8 +740,12 @@ def _demo_at(size: tuple[int, int]) -> tuple[dict, np.ndarray]:
     sx, sy = W / gray.shape[1], H / gray.shape[0]
     cam = dict(rec["camera"])
     cam.update(
-        fx=cam["fx"] * sx, fy=cam["fy"] * sy, cx=(cam["cx"] + 0.5) * sx - 0.5,
-        cy=(cam["cy"] + 0.5) * sy - 0.5, width=W, height=H,
+        fx=cam["fx"] * sx,
+        fy=cam["fy"] * sy,
+        cx=(cam["cx"] + 0.5) * sx - 0.5,
+        cy=(cam["cy"] + 0.5) * sy - 0.5,
+        width=W,
+        height=H,
     )
     ends = [[(x + 0.5) * sx - 0.5, (y + 0.5) * sy - 0.5] for x, y in rec["ends_px"]]
     rec = dict(rec, image=None, camera=cam, ends_px=ends)
