@@ -146,7 +146,7 @@ def main() -> None:
         tmp = Path(tmp)
         folder, cache = tmp / "photos", tmp / "jax-cache"
         folder.mkdir()
-        print("rendering the photos ...", flush=True)
+        print("rendering the photos ...", flush=True)  # (25 MP: a minute or more)
         photos = write_photos(folder, scales)
         startups = {}
         for label in ("empty cache", "filled cache"):
@@ -211,11 +211,15 @@ def main() -> None:
             f"{r['median_s']:.2f} | {r['server_total_s']:.2f} | {r['status']} | {sag} |"
         )
     six = [r for r in rows if r["uncertainty"] == "linear"][0]
+    verdict = (
+        "(--quick: smaller photos, no verdict)"
+        if args.quick
+        else ("met" if six["median_s"] <= 1.5 else "NOT met")
+    )
     md += [
         "",
         f"Target: a warm answer within 1.5 s on 6 MP; measured (linear, the page's default) "
-        f"{six['median_s']:.2f} s median on {six['megapixels']:.1f} MP: "
-        f"{'met' if six['median_s'] <= 1.5 else 'NOT met'}.",
+        f"{six['median_s']:.2f} s median on {six['megapixels']:.1f} MP: {verdict}.",
     ]
     rerun = "python benchmarks/app_speed.py" + (" --quick" if args.quick else "")
     pj, pm = write_results(name, data, "\n".join(md) + "\n", rerun=rerun)

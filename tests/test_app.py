@@ -300,6 +300,14 @@ def test_token_is_required_when_set(app_folder):
         assert request(f"{url}/static/app.js")[0] == 200  # the page's own code
 
 
+def test_cli_app_help_shows_an_example(capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["app", "--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "examples:" in out and "  sagjax app survey/" in out and "--no-browser" in out
+
+
 def test_cli_app_errors_are_one_line(tmp_path, capsys):
     assert cli.main(["app", str(tmp_path / "nope"), "--no-browser"]) == 1
     assert "does not exist" in capsys.readouterr().err

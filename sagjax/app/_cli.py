@@ -132,8 +132,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"sagjax app: serving {folder.resolve()} at {url}", flush=True)
     if token:
         print(
-            "sagjax app: listening beyond this computer: the page needs the token in that "
-            "address; share it only with the crew",
+            f"sagjax app: listening on {args.host}, beyond this computer: from another device "
+            "use this computer's address with the same port and ?token=...; share the token "
+            "only with the crew",
             flush=True,
         )
     print(

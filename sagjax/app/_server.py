@@ -83,20 +83,28 @@ class AppState:
         self.warm_info: dict[str, Any] = {"sizes": [], "seconds": None, "note": "starting"}
         self._photos: collections.OrderedDict[tuple, np.ndarray] = collections.OrderedDict()
         self._photos_lock = threading.Lock()
+        self._decode_lock = threading.Lock()
         self.started = time.time()
 
     # -- photos ---------------------------------------------------------
     def photo_bgr(self, path: Path) -> np.ndarray:
         """The photo in the displayed pixel grid (EXIF orientation applied, as
         the records' clicks are), BGR uint8; the last 2 are kept."""
-        from .._imageio import read_color
-
         st = path.stat()
         key = (str(path), st.st_mtime_ns, st.st_size)
         with self._photos_lock:
             if key in self._photos:
                 self._photos.move_to_end(key)
                 return self._photos[key]
+        with self._decode_lock:  # the preview and the first crops ask at once: decode once
+            with self._photos_lock:
+                if key in self._photos:
+                    return self._photos[key]
+            return self._decode(path, key)
+
+    def _decode(self, path: Path, key: tuple) -> np.ndarray:
+        from .._imageio import read_color
+
         img = read_color(path, pixel_grid="displayed")
         if img.dtype != np.uint8:  # 16-bit PNG/TIFF: shown scaled to 8 bits
             img = (img.astype(np.float64) * (255.0 / max(float(img.max()), 1.0))).astype(np.uint8)
