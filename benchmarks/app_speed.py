@@ -200,7 +200,7 @@ def main() -> None:
         "",
         f"## Measure, warm (POST /api/measure at the client; median of {reps} after a first call)",
         "",
-        "| photo | uncertainty | first s | median s | server total s | status | sag m |",
+        "| photo | uncertainty | first s | median s | server total s (first call) | status | sag m |",
         "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
