@@ -510,3 +510,37 @@ def test_api_calibrates_a_camera_from_the_folder(tmp_path):
         assert abs(cam["fx"] - camera["fx"]) < 0.02 * camera["fx"]
         status, f = request(f"{url}/api/files")
         assert "camera-2.json" in f["cameras"]
+
+
+def test_browser_zoom_loads_full_resolution_and_a_marker_drags(page):
+    pg = page
+    pg.click("#photos li[data-path='photo.jpg']")
+    pg.wait_for_function("window.sagjax.state.preview !== null")
+    click_photo_point(pg, 400.0, 600.0)
+    before = pg.evaluate("window.sagjax.state.ends[0]")
+    # Wheel-zoom at the marker: the photo point under the cursor stays put.
+    # (Wheel events carry whole client pixels: aim at one.)
+    c = pg.evaluate("window.sagjax.imageToClient(400.0, 600.0)")
+    c = {"x": round(c["x"]), "y": round(c["y"])}
+    aim = pg.evaluate(f"window.sagjax.clientToImage({c['x']}, {c['y']})")
+    pg.mouse.move(c["x"], c["y"])
+    for _ in range(5):
+        pg.mouse.wheel(0, -200)  # 1.2 ** 2 per notch
+    scale = pg.evaluate("window.sagjax.state.view.s")
+    assert scale > 2.0  # past the preview's resolution (1600 px photo shown ~800 px wide)
+    under = pg.evaluate(f"window.sagjax.clientToImage({c['x']}, {c['y']})")
+    assert under == pytest.approx(aim, abs=1e-6)
+    pg.wait_for_function("window.sagjax.state.crop !== null")  # full-resolution pixels
+    crop = pg.evaluate("window.sagjax.state.crop")
+    assert crop["res"] == pytest.approx(1.0)  # 1:1 photo pixels: the photo is small
+    # Drag the marker 3 photo px right: the end follows with sub-pixel precision.
+    pg.mouse.move(c["x"], c["y"])
+    pg.mouse.down()
+    pg.mouse.move(c["x"] + 3 * scale, c["y"], steps=4)
+    pg.mouse.up()
+    after = pg.evaluate("window.sagjax.state.ends[0]")
+    assert abs(before[0] - 400.0) < 1.5 and abs(before[1] - 600.0) < 1.5  # the click, at fit zoom
+    assert after[0] == pytest.approx(aim["x"] + 3.0, abs=1 / scale + 1e-6)
+    assert after[1] == pytest.approx(aim["y"], abs=1 / scale + 1e-6)
+    assert float(pg.input_value("#x1")) == pytest.approx(after[0], abs=0.005)
+    assert pg.evaluate("window.sagjax.state.ends[1]") is None  # a drag is not a click

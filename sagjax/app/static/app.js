@@ -195,6 +195,7 @@ async function fetchCrop() {
     const { bitmap } = await bitmapOf(`/api/crop?${q}`);
     if (seq !== cropSeq || photo !== S.photo) return;
     S.crop = { bitmap, photo, x0, y0, w: x1 - x0, h: y1 - y0, res: bitmap.width / (x1 - x0) };
+    c.dataset.cropRes = S.crop.res;
     const [ctx, w, h] = canvasSize(c);
     drawScene(ctx, S.view, w, h, S.crop);
   } catch (e) { /* the preview stays */ }
