@@ -10,7 +10,11 @@ driven over HTTP exactly as the page drives it:
    machine), then again with the cache it filled (every later run). Times
    from the process start to (a) the page answering `GET /` and (b)
    `/api/status` reporting the warm-up compilation done.
-2. After the second start-up: `POST /api/measure` with each record (the
+2. The viewer (after the second start-up): `GET /api/photo` (the page's
+   2048 px preview; the first call decodes the photo, later ones reuse it)
+   and `GET /api/crop` of a 1400 x 900 full-resolution window (what the
+   page fetches once zoomed past the preview), median of 5.
+3. Then `POST /api/measure` with each record (the
    page's default, uncertainty linear; and uncertainty none), the first call
    and then the median of 5, timed at the client (the whole answer: JSON
    in, measurement, JSON out). Target: <= 1.5 s on 6 MP.
@@ -136,6 +140,30 @@ def time_measure(url: str, photo: dict, uncertainty: str, reps: int) -> dict:
     }
 
 
+def time_viewer(url: str, photo: dict, reps: int) -> dict:
+    from urllib.parse import quote
+
+    q = quote(photo["record"]["image"])
+    w, h = photo["size_px"]
+
+    def timed(path: str) -> float:
+        t0 = time.perf_counter()
+        get(url + path, timeout=120)
+        return time.perf_counter() - t0
+
+    first = timed(f"/api/photo?path={q}")
+    again = [timed(f"/api/photo?path={q}") for _ in range(reps)]
+    x0, y0 = max(0, w // 2 - 700), max(0, h // 2 - 450)
+    crop = [timed(f"/api/crop?path={q}&x={x0}&y={y0}&w=1400&h=900") for _ in range(reps)]
+    return {
+        "size_px": photo["size_px"],
+        "megapixels": photo["megapixels"],
+        "preview_first_s": first,
+        "preview_median_s": statistics.median(again),
+        "crop_1400x900_median_s": statistics.median(crop),
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small photos, 3 repetitions")
@@ -156,6 +184,12 @@ def main() -> None:
             if label == "empty cache":
                 stop(proc)
         try:
+            viewer = [time_viewer(url, photo, reps) for photo in photos]
+            for v in viewer:
+                print(
+                    f"viewer {v['megapixels']:.1f} MP: preview first {v['preview_first_s']:.2f} s, "
+                    f"again {v['preview_median_s']:.2f} s, crop {v['crop_1400x900_median_s']:.3f} s"
+                )
             rows = []
             for photo in photos:
                 for unc in ("linear", "none"):
@@ -175,6 +209,7 @@ def main() -> None:
     data = {
         "photos": photos,
         "startup": startups,
+        "viewer": viewer,
         "measure": rows,
         "repetitions": reps,
         "load_avg_1min": {"start": load_start, "end": load_end},
@@ -196,6 +231,19 @@ def main() -> None:
     for label, st in startups.items():
         sizes = ", ".join(f"{w}x{h}" for w, h in st["warm_up"]["sizes"])
         md.append(f"| {label} | {st['page_s']:.1f} | {st['warm_s']:.1f} | {sizes} |")
+    md += [
+        "",
+        f"## Viewer (GET at the client, median of {reps}; the first preview decodes the photo)",
+        "",
+        "| photo | preview, first s | preview, again s | 1400x900 full-resolution crop s |",
+        "|---|---|---|---|",
+    ]
+    for v in viewer:
+        w, h = v["size_px"]
+        md.append(
+            f"| {w}x{h} ({v['megapixels']:.1f} MP) | {v['preview_first_s']:.2f} | "
+            f"{v['preview_median_s']:.2f} | {v['crop_1400x900_median_s']:.3f} |"
+        )
     md += [
         "",
         f"## Measure, warm (POST /api/measure at the client; median of {reps} after a first call)",
