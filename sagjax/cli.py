@@ -245,7 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-cache", action="store_true")
     d.set_defaults(func=_cmd_demo)
 
-    for mod in ("_cli_synth", "_cli_calibrate"):
+    for mod in ("_cli_synth", "_cli_calibrate", "_cli_campaign"):
         try:
             module = __import__(f"sagjax.{mod}", fromlist=["add_parser"])
         except ImportError:
