@@ -17,6 +17,7 @@ EPILOG_MEASURE = """examples:
   sagjax measure data/*/record.json --json
   sagjax measure span12.json --method paper --plot span12_fit.png
   sagjax measure span12.json --uncertainty mcmc
+  sagjax measure span12.json --report span12.html
 
 records: see README ("The measurement record"). Image and camera paths in a
 record are relative to the record's folder.
@@ -128,6 +129,18 @@ def _cmd_measure(args) -> int:
                     if p.resolve() not in inputs:
                         fn(m, p)
                         d[f"plot_{tag}"] = str(p)
+            if getattr(args, "report", None):
+                if rec.image_path is not None:
+                    inputs.add(rec.image_path.resolve())
+                out = _plot_path(args.report, str(path), len(args.records))
+                if out.resolve() in inputs:
+                    raise MeasureError(
+                        f"--report {out} would overwrite an input file; choose another name."
+                    )
+                from .report import write_span_report
+
+                write_span_report(m, rec, out)
+                d["report"] = str(out)
         except (RecordError, ImageError, MeasureError, ValueError, OSError) as e:
             d = _error_dict(R, str(e), args, label, rec, m, e)
         except Exception as e:  # one bad record must not end the others
@@ -225,6 +238,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--plot",
         metavar="FILE.png",
         help="overlay picture (with several records: FILE-<folder>-<stem>.png)",
+    )
+    m.add_argument(
+        "--report",
+        metavar="FILE.html",
+        help="a self-contained HTML span report: overlay, numbers with intervals, inputs, budget, "
+        "status (with several records: FILE-<folder>-<stem>.html)",
     )
     m.add_argument(
         "--no-cache",
