@@ -81,3 +81,51 @@ def write_results(
     )
     pm.write_text(head + markdown)
     return pj, pm
+
+
+def _timed(fn, *args):
+    """(fn(*args), seconds): the task a cluster worker runs for `map_scenes`."""
+    import time
+
+    t0 = time.perf_counter()
+    value = fn(*args)
+    return value, time.perf_counter() - t0
+
+
+def map_scenes(fn, items, dask_workers: int = 0):
+    """Yield (item, value, error, seconds) for `fn(*item)` over `items`, in order.
+
+    `dask_workers` 0: in this process, one after the other (the benchmarks'
+    own loop). N > 0: through the campaign machinery
+    (`sagjax.campaign.cluster_map` on a LocalCluster of N single-threaded
+    workers with JAX on the CPU and the compilation cache), still yielded in
+    the items' order, so a benchmark that stops after enough results stops
+    at the same item, and its rows are the ones the serial loop makes (each
+    item is seeded by itself, not by the order it runs in). `fn` raising
+    gives its exception as `error` either way. Close the generator (use
+    `contextlib.closing`) to shut the cluster down when stopping early.
+    """
+    import time
+
+    if not dask_workers:
+        for item in items:
+            t0 = time.perf_counter()
+            try:
+                value, error = fn(*item), None
+            except Exception as e:  # the caller decides: a crash row, or re-raise
+                value, error = None, e
+            yield item, value, error, time.perf_counter() - t0
+        return
+    from functools import partial
+
+    from sagjax.campaign import cluster_client, cluster_map
+    from sagjax.cli import cache_dir
+
+    here = str(Path(__file__).resolve().parent)  # for `_common` on the workers
+    with cluster_client(dask_workers, cache_dir=cache_dir(), sys_path=[here]) as client:
+        for o in cluster_map(partial(_timed, fn), items, client, ordered=True):
+            if o.error is not None:
+                yield o.item, None, o.error, float("nan")
+            else:
+                value, seconds = o.value
+                yield o.item, value, None, seconds

@@ -51,7 +51,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import RESULTS, write_results  # noqa: E402
+from _common import RESULTS, map_scenes, write_results  # noqa: E402
 
 from sagjax import measure, synth  # noqa: E402
 
@@ -1099,6 +1099,14 @@ def main(argv=None) -> int:
         action="store_true",
         help="rewrite results/broad_set.md from results/broad_set.json (no measuring)",
     )
+    ap.add_argument(
+        "--dask-workers",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run the scenes through the campaign machinery on a local Dask cluster of N "
+        "workers (same scenes, same rows; default: in this process)",
+    )
     args = ap.parse_args(argv)
     global NAME, FAIL_DIR  # another seed or size gets its own result files and pictures
     size = _image_size(args)
@@ -1123,16 +1131,20 @@ def main(argv=None) -> int:
     fingerprint = library_fingerprint()
     specs = synth.broad_set(args.n, seed=args.seed, image_size=size)
     rows = []
-    for i, spec in enumerate(specs):
-        ts = time.perf_counter()
-        row = run_scene(i, spec, args.seed)
+    # In order, here or on a local Dask cluster (--dask-workers): same rows.
+    scenes = map_scenes(
+        run_scene, ((i, spec, args.seed) for i, spec in enumerate(specs)), args.dask_workers
+    )
+    for (i, *_), row, error, seconds in scenes:
+        if error is not None:
+            raise error  # as the serial loop always did: a crash ends the run
         rows.append(row)
         a, b = row["refine"], row["paper"]
         print(
             f"[#{i} of {args.n}] {row['spec']['background']:5s} span {row['spec']['span_m']:6.1f} m "
             f"refine {a['status']:16s} err {_fmt(a['sag_error_pct'], '+7.3f')} % rms "
             f"{a['curve_rms_px']:7.2f} | paper {b['status']:12s} err {_fmt(b['sag_error_pct'], '+7.3f')} % "
-            f"rms {b['curve_rms_px']:7.2f} | {time.perf_counter() - ts:5.1f} s"
+            f"rms {b['curve_rms_px']:7.2f} | {seconds:5.1f} s"
             + (f"  FAIL: {row['diagnosis']['text']}" if row.get("failure") else ""),
             flush=True,
         )
@@ -1153,6 +1165,7 @@ def main(argv=None) -> int:
             "seed": args.seed,
             "quick": args.quick,
             "image_size": args.image_size,
+            **({"dask_workers": args.dask_workers} if args.dask_workers else {}),
         },
         "render_seed": f"{RENDER_SEED_STRIDE} * seed + index",
         "library": fingerprint,

@@ -42,6 +42,7 @@ and reported separately (the scene draw goes on until `--n` is reached or
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -53,7 +54,7 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import RESULTS, write_results  # noqa: E402
+from _common import RESULTS, map_scenes, write_results  # noqa: E402
 
 from sagjax import measure, synth  # noqa: E402
 
@@ -746,6 +747,14 @@ def main(argv=None) -> int:
         default=TARGET_PX,
         help=f"longer image side the scenes are rendered at (default {TARGET_PX})",
     )
+    ap.add_argument(
+        "--dask-workers",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run the trials through the campaign machinery on a local Dask cluster of N "
+        "workers (same trials, same results; default: in this process)",
+    )
     args = ap.parse_args(argv)
     TARGET_PX = args.image_px
     n = args.n or (20 if args.quick else 400)
@@ -783,23 +792,35 @@ def main(argv=None) -> int:
         done = {r["index"] for r in rows}
         specs = synth.broad_set(max_scenes, seed=args.seed)
         n_new = 0
-        with open(ckpt, "a") as f:
+
+        def enough() -> bool:
+            return sum("linear" in r for r in rows) >= n or (
+                args.max_new is not None and n_new >= args.max_new
+            )
+
+        def todo():
             for i, spec in enumerate(specs):
-                if sum("linear" in r for r in rows) >= n:
+                if enough():  # checked before each trial starts, as the loop always did
+                    return
+                if i not in done:
+                    yield i, spec, args.seed, use_mcmc, mcmc_options
+
+        # In order, here or on a local Dask cluster (--dask-workers): the same
+        # trials either way, and the loop stops at the same one (a cluster has
+        # started a few more by then; they are dropped, not written).
+        trials = map_scenes(run_trial, todo(), args.dask_workers)
+        with open(ckpt, "a") as f, contextlib.closing(trials):
+            for (i, *_), r, error, _seconds in trials:
+                if enough():
                     break
-                if args.max_new is not None and n_new >= args.max_new:
-                    break
-                if i in done:
-                    continue
-                try:
-                    r = run_trial(i, spec, args.seed, use_mcmc, mcmc_options)
+                if error is None:
                     r["library"] = lib
-                except Exception as e:  # a crash is a finding, not a reason to stop
+                else:  # a crash is a finding, not a reason to stop
                     r = {
                         "index": i,
                         "seed": args.seed,
                         "status": "crash",
-                        "message": repr(e),
+                        "message": repr(error),
                         "seconds": 0.0,
                         "true_sag_m": None,
                     }

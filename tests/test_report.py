@@ -1,0 +1,167 @@
+"""The span report (`sagjax measure RECORD --report span.html`): content, escaping,
+never over an input, and opened in a real headless Chromium.
+
+The browser test skips, saying why, where Chromium or Playwright is missing,
+unless SAGJAX_REQUIRE_BROWSER=1 (CI), where a missing browser fails.
+The measured report comes from the bundled demo (the image size test_cli
+compiles for, so a full run compiles it once).
+"""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import io
+import os
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+from sagjax import cli, report
+from sagjax.samples import demo_record_path
+
+CHROMIUM = "/usr/bin/chromium"
+# Flags for a sandbox-less container without network: no GPU, no background
+# fetches (component updates, sync, QUIC), no first-run dialogs.
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+def run_cli(*argv: str) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = cli.main(list(argv))
+        except SystemExit as e:
+            code = e.code if isinstance(e.code, int) else 1
+    return code, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def demo_report(tmp_path_factory) -> tuple[Path, str]:
+    """(report path, its summary line) of the bundled demo, linear uncertainty."""
+    path = tmp_path_factory.mktemp("report") / "span.html"
+    code, out, err = run_cli(
+        "measure", str(demo_record_path()), "--report", str(path), "--no-cache"
+    )
+    assert code == 0, (out, err)
+    return path, out
+
+
+def test_report_holds_the_numbers_inputs_budget_and_overlay(demo_report):
+    path, line = demo_report
+    text = path.read_text(encoding="utf-8")
+    sag, lo, hi = re.search(
+        r"sag (\d\.\d{3}) m, 95 % interval (\d\.\d{3})-(\d\.\d{3}) m", line
+    ).groups()
+    assert f"{sag} m" in text and f"{lo} - {hi} m" in text
+    assert 'id="status">ok<' in text
+    assert "Uncertainty budget" in text and "wire localisation" in text
+    assert "ranges_m" in text and "click_sigma_px" in text
+    # Self-contained: the overlay is inline, nothing is fetched.
+    (b64,) = re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', text)
+    assert base64.b64decode(b64)[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not re.search(r'(src|href)="(https?:|//|file:)', text)
+
+
+def test_report_lists_clearance_and_tension_when_present():
+    d = {
+        "status": "ok",
+        "message": "fine <b>& dandy</b>",
+        "method": "refine",
+        "model": "catenary",
+        "sag_m": 1.234,
+        "sag_std_m": 0.01,
+        "interval_95_m": [1.214, 1.254],
+        "clearance_m": 6.5,
+        "clearance_std_m": 0.05,
+        "clearance_interval_95_m": [6.4, 6.6],
+        "horizontal_tension_n": 5210.0,
+        "horizontal_tension_interval_95_n": [5100.0, 5320.0],
+        "warnings": ["'click_sigma': unknown field, ignored"],
+        "diagnostics": {"span_m": 30.0},
+    }
+    rows = report.output_rows(d)
+    assert [r[0] for r in rows] == ["sag", "clearance", "horizontal tension"]
+    assert rows[1] == ("clearance", "6.500 m", "6.400 - 6.600 m", "0.050 m")
+    assert rows[2] == ("horizontal tension", "5210 N", "5100 - 5320 N", "-")
+    text = report.span_report_html([d], [None], {"ranges_m": [40.0, 41.0]}, title="<span>")
+    assert "fine &lt;b&gt;&amp; dandy&lt;/b&gt;" in text and "<b>& dandy" not in text
+    assert "Span report: &lt;span&gt;" in text
+    assert "unknown field" in text
+    refused = dict(d, status="ambiguous", sag_m=None, interval_95_m=None)
+    refused["diagnostics"] = {"candidate_sag_m": 1.3}
+    assert report.output_rows(refused)[0][0] == "candidate sag (refused: not an answer)"
+
+
+def test_report_never_overwrites_an_input(tmp_path):
+    folder = tmp_path / "demo"
+    shutil.copytree(demo_record_path().parent, folder)
+    photo = folder / "photo.jpg"
+    before = photo.read_bytes()
+    code, out, _ = run_cli(
+        "measure",
+        str(folder / "record.json"),
+        "--report",
+        str(photo),
+        "--uncertainty",
+        "none",
+        "--no-cache",
+    )
+    assert code == 1 and "would overwrite an input file" in out
+    assert photo.read_bytes() == before
+
+
+def _browser_or_skip():
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        reason = "playwright is not installed (pip install playwright; it is in the dev extra)"
+    else:
+        if os.path.exists(CHROMIUM):
+            return sync_playwright
+        reason = f"no Chromium at {CHROMIUM} (Debian: apt-get install -y chromium)"
+    if os.environ.get("SAGJAX_REQUIRE_BROWSER") == "1":
+        pytest.fail(f"SAGJAX_REQUIRE_BROWSER=1 but {reason}")
+    pytest.skip(reason)
+
+
+def test_report_opens_in_headless_chromium(demo_report, tmp_path):
+    sync_playwright = _browser_or_skip()
+    path, line = demo_report
+    requests = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1200, "height": 900})
+            page.on("request", lambda r: requests.append(r.url))
+            errors = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(path.resolve().as_uri())
+            assert page.title().startswith("Span report: ")
+            assert page.inner_text("#status") == "ok"
+            # The embedded overlay decodes to a real picture in the browser.
+            w, h = page.evaluate(
+                "() => { const i = document.querySelector('img.overlay');"
+                " return [i.complete ? i.naturalWidth : 0, i.naturalHeight]; }"
+            )
+            assert w > 500 and h > 300
+            sag = re.search(r"sag (\d\.\d{3}) m", line).group(1)
+            assert f"{sag} m" in page.inner_text("body")
+            shot = tmp_path / "shot.png"
+            page.screenshot(path=str(shot), full_page=True)
+            assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        finally:
+            browser.close()
+    assert not errors
+    assert requests == [path.resolve().as_uri()], "the report must load nothing else"
