@@ -46,7 +46,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     where.add_argument(
         "--workers",
         type=int,
-        default=2,
+        default=None,  # None, not 2: argparse lets an explicit default slip past the exclusion
         metavar="N",
         help="worker processes of the local cluster, one thread each (default: 2)",
     )
@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         s = campaign.run_campaign(
             args.records,
             args.out,
-            workers=args.workers,
+            workers=2 if args.workers is None else args.workers,
             scheduler=args.scheduler,
             method=args.method,
             model=args.model,

@@ -541,8 +541,9 @@ def _write_table(out: Path, rows: list[dict]) -> None:
     import pandas as pd
 
     df = pd.DataFrame(rows)
-    if len(df):
-        df = df.sort_values(["record_abspath", "conductor_index"], kind="stable")
+    order = [c for c in ("record_abspath", "conductor_index") if c in df.columns]
+    if len(df) and order:
+        df = df.sort_values(order, kind="stable")
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:
         df.to_parquet(tmp, index=False)
@@ -700,6 +701,8 @@ def run_campaign(
     summary = CampaignSummary(
         out=out, figure=None, n_records=len(paths), n_skipped=len(paths) - len(todo), n_measured=0
     )
+    if method == "paper":
+        uncertainty = "none"  # the paper's method has none (as `sagjax measure` does)
     options = {"method": method, "model": model, "uncertainty": uncertainty}
     try:
         if todo:

@@ -13,16 +13,20 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import logging
 import math
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
+
+from distributed import LocalCluster  # noqa: E402
 
 from sagjax import campaign, cli, synth  # noqa: E402
 
@@ -58,6 +62,7 @@ def survey(tmp_path_factory):
     paths.append(str(root / "bad" / "record.json"))
     cache = tmp_path_factory.mktemp("jaxcache")
     env = dict(os.environ, SAGJAX_CACHE_DIR=str(cache), JAX_PLATFORMS="cpu")
+    t0 = time.perf_counter()
     proc = subprocess.run(
         [sys.executable, "-m", "sagjax.cli", "measure", "--json", *paths],
         capture_output=True,
@@ -66,6 +71,7 @@ def survey(tmp_path_factory):
         timeout=900,
     )
     assert proc.returncode in (0, 1), proc.stderr[-2000:]
+    print(f"phase serial CLI: {time.perf_counter() - t0:.1f} s")
     dicts = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
     assert len(dicts) == len(paths), proc.stderr[-2000:]
     serial = {
@@ -107,8 +113,9 @@ def _rows_by_record(out: Path) -> dict[str, list[dict]]:
 
 @pytest.fixture(scope="module")
 def interrupted_then_resumed(survey, tmp_path_factory):
-    """A campaign on 2 local workers interrupted after STOP_AFTER stored
-    records (a KeyboardInterrupt, as Ctrl-C), then run again on all records."""
+    """A campaign on 2 local workers (--workers 2) interrupted after
+    STOP_AFTER stored records (a KeyboardInterrupt, as Ctrl-C), then run
+    again on all records on the 2 workers of an existing scheduler."""
     paths, cache, _ = survey
     out = tmp_path_factory.mktemp("campaign") / "survey.parquet"
     mp = pytest.MonkeyPatch()
@@ -123,15 +130,31 @@ def interrupted_then_resumed(survey, tmp_path_factory):
             raise KeyboardInterrupt
 
     mp.setattr(campaign._Table, "add", add_then_interrupt)
+    t0 = time.perf_counter()
     try:
         code1, out1, err1 = run_cli(
             "campaign", *paths, "--out", str(out), "--workers", "2", "--no-progress"
         )
         mp.setattr(campaign._Table, "add", add)
         first = _rows_by_record(out)
-        code2, out2, err2 = run_cli(
-            "campaign", *paths, "--out", str(out), "--workers", "2", "--no-progress"
-        )
+        print(f"phase interrupted campaign: {time.perf_counter() - t0:.1f} s")
+        t0 = time.perf_counter()
+        # The resumed run goes to an existing scheduler (--scheduler), as on a
+        # real cluster: a LocalCluster started here, its workers set up by
+        # sagjax's worker plugin alone.
+        with LocalCluster(
+            n_workers=2, threads_per_worker=1, dashboard_address=None, silence_logs=logging.ERROR
+        ) as cluster:
+            code2, out2, err2 = run_cli(
+                "campaign",
+                *paths,
+                "--out",
+                str(out),
+                "--scheduler",
+                cluster.scheduler_address,
+                "--no-progress",
+            )
+        print(f"phase resumed campaign: {time.perf_counter() - t0:.1f} s")
     finally:
         mp.undo()
     return {
