@@ -8,6 +8,8 @@ Public surface (everything else is internal):
 - `paper_a_grid`: the paper's literal curvature grid.
 - errors: `RecordError`, `CameraError`, `ImageError`, `MeasureError`.
 - `sagjax.synth`: synthetic scenes with known truth; `sagjax.plot`: pictures.
+- `sagjax.campaign`: many records on a Dask cluster into a Parquet table
+  (needs the `campaign` extra); `sagjax.report`: the HTML span report.
 """
 
 from ._camera import Camera as Camera
