@@ -69,11 +69,7 @@ def _same(a, b) -> bool:
 def row_differences(serial: dict[str, list[dict]], table_path: Path) -> int:
     """How many (record, column) cells differ between the table and the
     serial CLI's rows, timings aside."""
-    df = campaign.read_table(table_path)
-    got: dict[str, list[dict]] = {}
-    for r in df.to_dict("records"):
-        r = {k: campaign._clean(v) for k, v in r.items()}
-        got.setdefault(r["record_abspath"], []).append(r)
+    got = table_rows(table_path)
     n = abs(len(got) - len(serial))
     for a, rows in serial.items():
         for s, t in zip(rows, got.get(a, []), strict=False):
@@ -83,6 +79,20 @@ def row_differences(serial: dict[str, list[dict]], table_path: Path) -> int:
                 ):
                     n += 1
     return n
+
+
+def measure_seconds(rows_by_record: dict[str, list[dict]]) -> float:
+    """Sum of the records' own measurement times (`timing_total_s`, one per
+    record): the work, without process start-up, tracing waits or the cluster."""
+    return float(sum((rows[0].get("timing_total_s") or 0.0) for rows in rows_by_record.values()))
+
+
+def table_rows(path: Path) -> dict[str, list[dict]]:
+    got: dict[str, list[dict]] = {}
+    for r in campaign.read_table(path).to_dict("records"):
+        r = {k: campaign._clean(v) for k, v in r.items()}
+        got.setdefault(r["record_abspath"], []).append(r)
+    return got
 
 
 def main(argv=None) -> int:
@@ -131,6 +141,7 @@ def main(argv=None) -> int:
                 {
                     "workers": w,
                     "wall_s": t,
+                    "sum_of_record_measure_s": measure_seconds(table_rows(out)),
                     "speedup_vs_serial": t_serial / t,
                     "cells_differing_from_serial": diffs,
                     "summary_line": proc.stdout.strip().splitlines()[-1],
@@ -145,6 +156,7 @@ def main(argv=None) -> int:
         "statuses": statuses,
         "warm_up_s": t_warm,
         "serial_wall_s": t_serial,
+        "serial_sum_of_record_measure_s": measure_seconds(serial),
         "campaign": runs,
         "load_avg_1min_start_end": [load_start, load_end],
     }
@@ -157,21 +169,30 @@ def main(argv=None) -> int:
         "",
         f"**Machine: {cores} cores, shared with other engineers' jobs** (1-min load "
         f"average {load_start:.1f} at the start, {load_end:.1f} at the end): the workers "
-        "compete with them, so the speed-up here is a lower bound of what N free cores give.",
+        "compete with them for the cores, so these ratios say little about N free cores.",
         "",
-        "| run | wall time (s) | vs serial | cells differing from the serial rows |",
-        "|---|---|---|---|",
-        f"| serial `sagjax measure --json` | {t_serial:.1f} | 1.00x | - |",
+        "| run | wall time (s) | vs serial | sum of the records' own measure times (s) "
+        "| cells differing from the serial rows |",
+        "|---|---|---|---|---|",
+        f"| serial `sagjax measure --json` | {t_serial:.1f} | 1.00x | "
+        f"{data['serial_sum_of_record_measure_s']:.1f} | - |",
     ]
     for r in runs:
         lines.append(
             f"| `sagjax campaign --workers {r['workers']}` | {r['wall_s']:.1f} | "
-            f"{r['speedup_vs_serial']:.2f}x | {r['cells_differing_from_serial']} |"
+            f"{r['speedup_vs_serial']:.2f}x | {r['sum_of_record_measure_s']:.1f} | "
+            f"{r['cells_differing_from_serial']} |"
         )
     lines += [
         "",
         "The campaign's wall time includes starting the local cluster (scheduler, worker "
-        "processes) and each worker loading the compiled estimator from the cache once.",
+        "processes) and each worker loading the compiled estimator from the cache once (the "
+        "first record a process measures includes tracing the estimator: its time is in the "
+        "sum). The serial process already spreads each measurement over the cores (XLA's "
+        "threads), so on 2 shared cores N workers mostly trade that for process-level "
+        "parallelism; the sum of the records' own times shows how much slower each record "
+        "gets when the workers and the other users share the cores. The design is the one a "
+        "many-core machine or a cluster (`--scheduler`) uses.",
     ]
     name = "campaign_quick" if args.quick else "campaign"
     rerun = "python benchmarks/campaign.py" + (" --quick" if args.quick else "")

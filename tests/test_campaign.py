@@ -306,3 +306,37 @@ def test_summary_figure_draws_every_status(tmp_path):
     ]
     p = campaign.summary_figure(rows, tmp_path / "s.png")
     assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5_000
+
+
+def _square_unless_three(x: int) -> int:
+    if x == 3:
+        raise ValueError("three")
+    return x * x
+
+
+def test_cluster_map_keeps_order_and_returns_errors():
+    """The benchmarks' path: results in the items' order whatever finishes
+    first, a task's exception handed back (not raised), early stop cancels."""
+    from distributed import Client
+
+    with (
+        LocalCluster(
+            n_workers=1,
+            threads_per_worker=2,
+            processes=False,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        outs = list(campaign.cluster_map(_square_unless_three, [(i,) for i in range(7)], client))
+        assert [o.item for o in outs] == [(i,) for i in range(7)]
+        assert [o.value for o in outs] == [0, 1, 4, None, 16, 25, 36]
+        assert isinstance(outs[3].error, ValueError) and str(outs[3].error) == "three"
+        unordered = campaign.cluster_map(
+            _square_unless_three, [(i,) for i in range(5)], client, ordered=False
+        )
+        assert sorted(o.item for o in unordered) == [(i,) for i in range(5)]
+        gen = campaign.cluster_map(_square_unless_three, [(i,) for i in range(100)], client)
+        assert next(gen).value == 0
+        gen.close()  # a consumer with enough results: the rest is cancelled, not run
