@@ -17,6 +17,7 @@ EPILOG_MEASURE = """examples:
   sagjax measure data/*/record.json --json
   sagjax measure span12.json --method paper --plot span12_fit.png
   sagjax measure span12.json --uncertainty mcmc
+  sagjax measure span12.json --report span12.html
 
 records: see README ("The measurement record"). Image and camera paths in a
 record are relative to the record's folder.
@@ -88,6 +89,7 @@ def measure_to_dict(
     model: str | None = None,
     uncertainty: str = "linear",
     plot: str | os.PathLike | None = None,
+    report: str | os.PathLike | None = None,
     base_dir: str | os.PathLike = ".",
     progress: bool = False,
 ) -> dict:
@@ -101,6 +103,7 @@ def measure_to_dict(
     - `label`: how the record is named in messages and in `"record"`.
     - `plot`: the overlay PNG to write (plus its `_profile`, `_budget`, ...
       companions), or None; it never overwrites the record or its photo.
+    - `report`: the self-contained HTML span report to write, or None.
     """
     from . import _result as R
     from ._imageio import ImageError
@@ -141,6 +144,18 @@ def measure_to_dict(
                 if p.resolve() not in inputs:
                     fn(m, p)
                     d[f"plot_{tag}"] = str(p)
+        if report:
+            if rec.image_path is not None:
+                inputs.add(rec.image_path.resolve())
+            out = Path(report)
+            if out.resolve() in inputs:
+                raise MeasureError(
+                    f"--report {out} would overwrite an input file; choose another name."
+                )
+            from .report import write_span_report
+
+            write_span_report(m, rec, out)
+            d["report"] = str(out)
     except (RecordError, ImageError, MeasureError, ValueError, OSError) as e:
         d = _error_dict(R, str(e), method, model, label, rec, m, e)
     except Exception as e:  # one bad record must not end the others
@@ -171,6 +186,9 @@ def _cmd_measure(args) -> int:
             model=args.model,
             uncertainty=args.uncertainty,
             plot=_plot_path(args.plot, str(path), len(args.records)) if args.plot else None,
+            report=_plot_path(args.report, str(path), len(args.records))
+            if getattr(args, "report", None)
+            else None,
             progress=sys.stderr.isatty() and not args.json,
         )
         failed |= d["status"] != "ok"
@@ -259,6 +277,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="overlay picture (with several records: FILE-<folder>-<stem>.png)",
     )
     m.add_argument(
+        "--report",
+        metavar="FILE.html",
+        help="a self-contained HTML span report: overlay, numbers with intervals, inputs, budget, "
+        "status (with several records: FILE-<folder>-<stem>.html)",
+    )
+    m.add_argument(
         "--no-cache",
         action="store_true",
         help="do not use the persistent compilation cache (see README)",
@@ -277,7 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-cache", action="store_true")
     d.set_defaults(func=_cmd_demo)
 
-    for mod in ("_cli_synth", "_cli_calibrate", "app._cli"):
+    for mod in ("_cli_synth", "_cli_calibrate", "_cli_campaign", "app._cli"):
         try:
             module = __import__(f"sagjax.{mod}", fromlist=["add_parser"])
         except ImportError:
