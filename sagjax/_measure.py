@@ -150,6 +150,10 @@ def measure(
                     options=mcmc_options,
                     progress=progress,
                 )
+            # Clearance and tension: more functions of the same fitted parameters.
+            from ._engineering import engineering
+
+            res = _replace(res, engineering=engineering(res, rec, camera))
     diag = dict(res.diagnostics)
     diag.setdefault("timings_s", {})["read"] = t_read
     diag["timings_s"]["total"] = time.perf_counter() - t0
@@ -159,6 +163,7 @@ def measure(
         diagnostics=diag,
         record=str(rec.source) if rec.source else rec.name,
         warnings=rec.warnings,
+        conductor=rec.conductor_name,
     )
 
 

@@ -52,6 +52,9 @@ __all__ = [
     "check_geometry",
     "DEFAULTS",
     "default_wire_bias_px",
+    "load_records",
+    "records_from_dict",
+    "CONDUCTOR_ENTRY_FIELDS",
 ]
 
 
@@ -88,6 +91,9 @@ DEFAULTS = {
     # JPEG); checked on fresh seeds at 2000 and 4000 px (results/coverage*.md).
     # A record's `wire_bias_px` overrides it.
     "wire_bias_share_of_image": 1.5e-4,
+    # A tripod's height measured with a tape, on ground that is level with the
+    # camera's foot only to a few centimetres.
+    "camera_height_sigma_m": 0.05,
 }
 
 
@@ -305,6 +311,37 @@ LIMITS: dict[str, Limit] = {
         "levelling: spans rarely climb more than 30-40 deg; near 90 one end is above the other",
         "check roll_deg / pitch_deg and ranges_m",
     ),
+    "camera_height_m": Limit(
+        "m",
+        (0.0, 200.0),
+        (0.2, 5.0),
+        "the camera's optical centre above level ground: a hand or a tripod holds it 1-2 m up; "
+        "a roof or a bucket truck a few metres more",
+        "give the height of the camera above the ground in metres",
+    ),
+    "camera_height_sigma_m": Limit(
+        "m",
+        (0.0, 10.0),
+        (0.0, 0.5),
+        "the standard uncertainty of the camera's height and of the ground's levelness",
+        "give it in metres (default 0.05)",
+    ),
+    "mass_kg_per_m": Limit(
+        "kg/m",
+        (0.0, 100.0),
+        (0.05, 5.0),
+        "a bare overhead conductor weighs 0.05 kg/m (small copper) to about 4 kg/m (large "
+        "transmission ACSR)",
+        "give the conductor's mass per metre in kg/m from its data sheet",
+        hard_low_open=True,
+    ),
+    "mass_sigma_share": Limit(
+        "of the mass",
+        (0.0, 0.5),
+        (0.0, 0.05),
+        "a data sheet's mass per metre is good to about 1-2 %",
+        "give mass_sigma_kg_per_m in kg/m",
+    ),
     "view_angle_deg": Limit(
         "deg",
         None,
@@ -335,6 +372,9 @@ KNOWN_FIELDS: tuple[str, ...] = (
     "pixel_grid",
     "name",
     "truth",
+    "ground",
+    "conductor",
+    "conductors",
 )
 """The record's fields (README, "The measurement record"); others are ignored with a warning."""
 
@@ -378,6 +418,11 @@ class Record:
     truth: dict[str, Any] | None = None
     # Unknown fields and unusual values, one human-readable line each.
     warnings: tuple[str, ...] = ()
+    # Clearance and tension inputs (`sagjax._engineering`), None when not given.
+    ground: Any = None  # _engineering.Ground
+    conductor_type: Any = None  # _engineering.ConductorType
+    # The conductor's "name" in a multi-conductor record's "conductors" list.
+    conductor_name: str | None = None
 
     def with_(self, **kw) -> Record:
         return replace(self, **kw)
@@ -703,7 +748,121 @@ def record_from_dict(d: dict[str, Any], base_dir: str | os.PathLike = ".", sourc
     return rec.with_(warnings=tuple(warns))
 
 
+def _sub_fields(obj: dict, known: tuple[str, ...], where: str, warns: list[str]) -> None:
+    for key in obj:
+        if key not in known:
+            close = _close(key, known)
+            hint = f"; did you mean '{close}'?" if close else f" (known: {', '.join(known)})."
+            warns.append(f"{where} '{key}': unknown field, ignored{hint}")
+
+
+_GROUND_FIELDS = (
+    "camera_height_m",
+    "camera_height_sigma_m",
+    "point_px",
+    "range_m",
+    "range_sigma_m",
+)
+
+
+def _ground(g, src: str, warns: list[str], W: int, H: int, ranges_m, kw):
+    """The record's "ground": level ground `camera_height_m` below the camera,
+    or a clicked ground point `point_px` with its laser range `range_m`."""
+    from ._engineering import Ground
+
+    example = '{"camera_height_m": 1.5} or {"point_px": [960, 1400], "range_m": 21.3}'
+    if not isinstance(g, dict):
+        raise RecordError(f"{src}: 'ground' must be an object like {example}, got {_kind(g)}.")
+    _sub_fields(g, _GROUND_FIELDS, "ground", warns)
+    has_h, has_p = "camera_height_m" in g, "point_px" in g or "range_m" in g
+    if has_h == has_p:
+        raise RecordError(
+            f"{src}: 'ground' needs either 'camera_height_m' (level ground under the camera) or "
+            f"'point_px' with 'range_m' (a clicked ground point), not {'both' if has_h else 'neither'}"
+            f"; e.g. {example}."
+        )
+    if has_h:
+        h = _num(g["camera_height_m"], "ground camera_height_m", src, "m")
+        _limit(h, "camera_height_m", src, warns, name="ground camera_height_m")
+        s = DEFAULTS["camera_height_sigma_m"]
+        if "camera_height_sigma_m" in g:
+            s = _num(g["camera_height_sigma_m"], "ground camera_height_sigma_m", src, "m")
+            _limit(s, "camera_height_sigma_m", src, warns, name="ground camera_height_sigma_m")
+        return Ground("camera_height", camera_height_m=h, camera_height_sigma_m=s)
+    if "point_px" not in g or "range_m" not in g:
+        raise RecordError(
+            f"{src}: a ground point needs both 'point_px' [x, y] and its laser range 'range_m'."
+        )
+    p = _vec(g["point_px"], 2, "ground point_px", src, "[960.0, 1400.5]", scalar_ok=False)
+    if not np.all(_ends_inside(p[None], W, H) | _ends_inside(p[None], H, W)):
+        raise RecordError(
+            f"{src}: 'ground point_px' ({p[0]:g}, {p[1]:g}) px lies outside the {W} x {H} image."
+        )
+    r = _num(g["range_m"], "ground range_m", src, "m")
+    _limit(r, "ranges_m", src, warns, name="ground range_m", hint=_unit_slip(r, "ranges_m"))
+    rs = float(np.mean(kw.get("range_sigma_m", [DEFAULTS["range_sigma_m"]])))
+    if "range_sigma_m" in g:
+        rs = _num(g["range_sigma_m"], "ground range_sigma_m", src, "m")
+        _limit(rs, "range_sigma_m", src, warns, name="ground range_sigma_m")
+    return Ground("point", point_px=(float(p[0]), float(p[1])), range_m=r, range_sigma_m=rs)
+
+
+_CONDUCTOR_FIELDS = ("name", "mass_kg_per_m", "mass_sigma_kg_per_m")
+
+
+def _conductor_type(c, src: str, warns: list[str]):
+    """The record's "conductor": {"mass_kg_per_m": m} or {"name": "ACSR Drake"}."""
+    from ._engineering import CONDUCTORS, ConductorType, conductor_by_name
+
+    names = ", ".join(CONDUCTORS)
+    if not isinstance(c, dict):
+        raise RecordError(
+            f"{src}: 'conductor' must be an object like {{\"mass_kg_per_m\": 1.628}} or "
+            f'{{"name": "ACSR Drake"}}, got {_kind(c)}.'
+        )
+    _sub_fields(c, _CONDUCTOR_FIELDS, "conductor", warns)
+    name = None
+    if "mass_kg_per_m" in c:
+        m = _num(c["mass_kg_per_m"], "conductor mass_kg_per_m", src, "kg/m")
+        _limit(m, "mass_kg_per_m", src, warns, name="conductor mass_kg_per_m")
+        if "name" in c:
+            name = str(c["name"])
+    elif "name" in c:
+        hit = conductor_by_name(c["name"])
+        if hit is None:
+            raise RecordError(
+                f"{src}: conductor {c['name']!r} is not in the built-in table ({names}); give "
+                "its 'mass_kg_per_m' from the data sheet instead."
+            )
+        name, m = hit
+    else:
+        raise RecordError(
+            f"{src}: 'conductor' needs 'mass_kg_per_m' (kg/m) or a 'name' from the built-in "
+            f"table ({names})."
+        )
+    s = 0.0
+    if "mass_sigma_kg_per_m" in c:
+        s = _num(c["mass_sigma_kg_per_m"], "conductor mass_sigma_kg_per_m", src, "kg/m")
+        if s < 0:
+            raise RecordError(f"{src}: 'conductor mass_sigma_kg_per_m' must not be negative.")
+        _limit(
+            s / m,
+            "mass_sigma_share",
+            src,
+            warns,
+            name="conductor mass_sigma_kg_per_m",
+            shown=f"{_fmt(s)} kg/m ({100 * s / m:.3g} % of {_fmt(m)} kg/m)",
+        )
+    return ConductorType(mass_kg_per_m=m, mass_sigma_kg_per_m=s, name=name)
+
+
 def _parse(d: dict, base: Path, src: str, source, warns: list[str]) -> Record:
+    if "conductors" in d:
+        raise RecordError(
+            f"{src}: this record lists several conductors ('conductors'); read it with "
+            "sagjax.load_records and measure it with sagjax.measure_photo (the command line "
+            "does both)."
+        )
     for key in d:
         if key not in KNOWN_FIELDS:
             close = _close(key, KNOWN_FIELDS)
@@ -855,6 +1014,10 @@ def _parse(d: dict, base: Path, src: str, source, warns: list[str]) -> Record:
                 s, "level_sigma_deg", src, warns, name=f"level_sigma_deg[{('roll', 'pitch')[i]}]"
             )
         kw["level_sigma_deg"] = ls
+    if "ground" in d:
+        kw["ground"] = _ground(d["ground"], src, warns, W, H, ranges_m, kw)
+    if "conductor" in d:
+        kw["conductor_type"] = _conductor_type(d["conductor"], src, warns)
     truth = d.get("truth")
     if truth is not None and not isinstance(truth, dict):
         raise RecordError(f"{src}: 'truth' must be an object like {{\"sag_m\": 3.193}}.")
@@ -988,3 +1151,97 @@ def load_record(path: str | os.PathLike) -> Record:
     except OSError as e:
         raise RecordError(f"{path}: cannot read the record ({e.strerror or e}).") from None
     return record_from_dict(d, base_dir=path.parent, source=path)
+
+
+# ----------------------------------------------------------------------------
+# Several conductors on one photo.
+
+CONDUCTOR_ENTRY_FIELDS: tuple[str, ...] = (
+    "name",
+    "ends_px",
+    "ranges_m",
+    "click_sigma_px",
+    "range_sigma_m",
+    "wire_bias_px",
+    "conductor",
+    "truth",
+)
+"""Fields of one entry of a record's "conductors" list; the others (image,
+camera, levelling, ground, ...) belong to the photo and are shared."""
+
+
+def records_from_dict(
+    d: dict[str, Any], base_dir: str | os.PathLike = ".", source=None
+) -> list[Record]:
+    """One `Record` per conductor of a record dict.
+
+    A record without "conductors" gives a list of one. With
+    `"conductors": [{"name": ..., "ends_px": ..., "ranges_m": ...}, ...]`
+    every entry shares the photo's fields (image, camera, levelling, ground,
+    uncertainties) and may set its own `CONDUCTOR_ENTRY_FIELDS`; each is
+    validated as a record of its own, named in messages as `conductors[i]`.
+
+    **Raises:** `RecordError` for a malformed list, duplicate names, a
+    top-level `ends_px`/`ranges_m` beside the list, or any entry's error.
+    """
+    src = str(source) if source else "record"
+    if not isinstance(d, dict) or "conductors" not in d:
+        return [record_from_dict(d, base_dir, source)]
+    entries = d["conductors"]
+    example = '[{"name": "A", "ends_px": [[x1, y1], [x2, y2]], "ranges_m": [r1, r2]}, ...]'
+    if not isinstance(entries, list) or not entries:
+        raise RecordError(
+            f"{src}: 'conductors' must be a non-empty list like {example}, got {_describe(entries)}."
+        )
+    both = [k for k in ("ends_px", "ranges_m") if k in d]
+    if both:
+        raise RecordError(
+            f"{src}: the record has both 'conductors' and a top-level {' and '.join(repr(k) for k in both)}; "
+            "give each conductor's ends and ranges inside its 'conductors' entry."
+        )
+    shared = {k: v for k, v in d.items() if k != "conductors"}
+    out: list[Record] = []
+    names: list[str] = []
+    for i, e in enumerate(entries):
+        where = f"conductors[{i + 1}]"
+        if not isinstance(e, dict):
+            raise RecordError(
+                f"{src}: {where} must be an object like {example[1:-6]}, got {_kind(e)}."
+            )
+        name = e.get("name", f"conductor {i + 1}")
+        if isinstance(name, bool) or not isinstance(name, str | int | float) or name == "":
+            raise RecordError(f"{src}: {where} 'name' must be a text label, got {_describe(name)}.")
+        name = str(name)
+        if name in names:
+            raise RecordError(
+                f"{src}: {where} repeats the conductor name {name!r}; give each conductor its own name."
+            )
+        names.append(name)
+        extra = []
+        for key in e:
+            if key not in CONDUCTOR_ENTRY_FIELDS:
+                why = "belongs to the whole photo" if key in KNOWN_FIELDS else "unknown field"
+                extra.append(f"{where} '{key}': {why}, ignored here")
+        merged = shared | {k: v for k, v in e.items() if k in CONDUCTOR_ENTRY_FIELDS}
+        merged["name"] = shared.get("name") or (Path(source).stem if source else "record")
+        try:
+            rec = record_from_dict(merged, base_dir, source)
+        except RecordError as err:
+            msg = str(err)
+            msg = f"{src}: {where} ({name!r}): {msg[len(src) + 2 :] if msg.startswith(src + ': ') else msg}"
+            raise RecordError(msg, tuple(err.warnings) + tuple(extra)) from None
+        out.append(rec.with_(conductor_name=name, warnings=rec.warnings + tuple(extra)))
+    return out
+
+
+def load_records(path: str | os.PathLike) -> list[Record]:
+    """Read a record file: one `Record` per conductor (see `records_from_dict`)."""
+    path = Path(path)
+    if not path.is_file():
+        return [load_record(path)]  # raises the "not found" message
+    try:
+        with open(path, encoding="utf-8") as f:
+            d = json.load(f)
+    except (ValueError, RecursionError, UnicodeDecodeError, OSError):
+        return [load_record(path)]  # raises the reading error's message
+    return records_from_dict(d, base_dir=path.parent, source=path)

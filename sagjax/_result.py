@@ -45,6 +45,11 @@ class Measurement:
     # Unknown record fields and unusual inputs (see `sagjax._record.LIMITS`),
     # one line each: the measurement ran, but a person should look.
     warnings: tuple[str, ...] = ()
+    # Which conductor of a multi-conductor record (its "name" in "conductors").
+    conductor: str | None = None
+    # Clearance and tension (`sagjax._engineering`): flat keys, see
+    # ENGINEERING_KEYS; written as top-level keys by `to_dict`.
+    engineering: dict[str, Any] = field(default_factory=lambda: empty_engineering())
     # The estimator's full internal state (maps, stations) for plots and the
     # uncertainty code; not part of the JSON output.
     fit: Any = field(default=None, repr=False, compare=False)
@@ -53,9 +58,24 @@ class Measurement:
     def ok(self) -> bool:
         return self.status == OK
 
+    @property
+    def clearance_m(self) -> float | None:
+        """Lowest conductor point above the ground (None unless ok and asked)."""
+        return self.engineering.get("clearance_m")
+
+    @property
+    def horizontal_tension_n(self) -> float | None:
+        """Horizontal tension m g c (None unless ok and a conductor mass is given)."""
+        return self.engineering.get("horizontal_tension_n")
+
     def to_dict(self, curve_points: int | None = 200) -> dict[str, Any]:
         """JSON-ready dict; `curve_px` is thinned to `curve_points` points."""
-        d = {f: getattr(self, f) for f in self.__dataclass_fields__ if f != "fit"}
+        d = {
+            f: getattr(self, f)
+            for f in self.__dataclass_fields__
+            if f not in ("fit", "engineering")
+        }
+        d.update(empty_engineering() | dict(self.engineering))
         d["diagnostics"] = {k: v for k, v in self.diagnostics.items() if not k.startswith("_")}
         if self.uncertainty is not None:
             d["uncertainty"] = {k: v for k, v in self.uncertainty.items() if not k.startswith("_")}
@@ -65,6 +85,36 @@ class Measurement:
             curve = curve[idx]
         d["curve_px"] = curve
         return _jsonable(d)
+
+
+# The engineering outputs (README, "Clearance and tension"), always present in
+# `to_dict()` (None where not asked for, not measured, or not "ok"), so that a
+# table of results has the same columns whatever each record asked for.
+ENGINEERING_KEYS: tuple[str, ...] = (
+    "clearance_m",  # lowest conductor point inside the span above the ground
+    "clearance_std_m",
+    "clearance_interval_95_m",
+    "clearance_at_m",  # horizontal distance of that point from end 1
+    "clearance_at_std_m",
+    "clearance_at_fraction",  # the same as a share of the span
+    "clearance_point_px",  # that point in the photo (OpenCV px)
+    "clearance_ground",  # which ground, in words
+    "clearance_budget",  # rows {input, estimate, std, sensitivity, contribution_m}
+    "conductor_type",  # name from the built-in table, if one was named
+    "conductor_mass_kg_per_m",
+    "tension_model",  # the formula used (and the approximation, for the parabola)
+    "horizontal_tension_n",
+    "horizontal_tension_std_n",
+    "horizontal_tension_interval_95_n",
+    "horizontal_tension_budget",  # rows with contribution_n
+    "support_tension_n",  # [end 1, end 2]
+    "support_tension_std_n",
+    "support_tension_interval_95_n",  # [[lo, hi] end 1, [lo, hi] end 2]
+)
+
+
+def empty_engineering() -> dict[str, Any]:
+    return dict.fromkeys(ENGINEERING_KEYS)
 
 
 def _jsonable(x):

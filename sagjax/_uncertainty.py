@@ -502,6 +502,9 @@ def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None
             "wire_autocorr_inflation": lin.wire_inflation,
             "n_wire_points": lin.n_wire,
         },
+        # The fit behind the budget, for quantities derived from the same
+        # parameters (clearance, tension: `sagjax._engineering`); not in JSON.
+        "_linear": lin,
     }
     status, message = res.status, res.message
     sag, std, interval = lin.sag_m, lin.std_m, lin.interval_95_m
@@ -551,3 +554,73 @@ def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None
         uncertainty=unc,
         diagnostics=res.diagnostics | {"candidate_sag_m": res.diagnostics.get("candidate_sag_m")},
     )
+
+
+# ----------------------------------------------------------------------------
+# Further quantities of the same parameters (clearance, tension).
+
+
+def propagate_linear(lin: Linear, jac_theta: np.ndarray, units) -> tuple[np.ndarray, list]:
+    """Linear uncertainty of further quantities f(theta) of the fitted
+    parameters, exactly as the sag's (GUM section 5, the same C and J).
+
+    **Arguments:** `lin` from `linear_budget`; `jac_theta` (n_out, N_THETA),
+    d f / d theta at `lin.theta`; `units`: one unit tag per output ("m", "n"),
+    naming each budget row's `contribution_<unit>`.
+
+    **Returns:** (std (n_out,), budget rows per output), rows as the sag's
+    (`input`, `estimate`, `std`, `sensitivity`, `contribution_<unit>`), the
+    wire rows included, unsorted.
+    """
+    problem, free_idx = lin.problem, lin.free_idx
+    fi = jnp.asarray(free_idx)
+    J, _, _, _ = _jacobians(problem, jnp.asarray(lin.theta), fi, len(free_idx))
+    J = np.asarray(J)
+    A = lin.cov @ J.T  # d theta* / d (whitened residual), as in linear_budget
+    G = np.asarray(jac_theta)[:, free_idx]
+    std = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", G, lin.cov, G), 0.0))
+    m_pad = int(problem.wire_px.shape[0])
+    prior_std = np.asarray(problem.prior_std)
+    prior_mean = np.asarray(problem.prior_mean)
+    bias_idx = set(range(N_THETA)[_BIAS])
+    all_rows = []
+    for g, unit in zip(G, units, strict=True):
+        contrib = g @ A
+        prior_rows = contrib[m_pad:]
+        key = f"contribution_{unit}"
+        rows = []
+        for i in free_idx:
+            if i == _K or not np.isfinite(prior_std[i]) or i in bias_idx:
+                continue
+            c = float(prior_rows[i])
+            rows.append(
+                {
+                    "input": NAMES[i],
+                    "estimate": float(prior_mean[i]),
+                    "std": float(prior_std[i]),
+                    "sensitivity": c / float(prior_std[i]),
+                    key: abs(c),
+                }
+            )
+        rows.append(
+            {
+                "input": WIRE_ROW,
+                "estimate": lin.n_wire,
+                "std": lin.wire_sigma_px,
+                "sensitivity": None,
+                key: float(np.sqrt(np.sum(contrib[:m_pad] ** 2))),
+            }
+        )
+        bias = float(np.sqrt(np.sum(prior_rows[_BIAS] ** 2)))
+        if bias > 0:
+            rows.append(
+                {
+                    "input": WIRE_BIAS_ROW,
+                    "estimate": 0.0,
+                    "std": float(np.sqrt(N_BIAS) * prior_std[_BIAS][0]),
+                    "sensitivity": None,
+                    key: bias,
+                }
+            )
+        all_rows.append(rows)
+    return std, all_rows
