@@ -7,8 +7,8 @@ reads the photo once and measures each conductor as its own span (its own
 status, intervals and budget). Two conductors whose fitted curves lie on one
 wire (closer than `SAME_WIRE_WIDTHS` line-spread stds RMS, the measured
 blur) cannot both be right: each that was `ok` becomes `ambiguous` with
-`diagnostics["choice_reason"] == "same_wire"`, and each of the pair gets a
-warning naming the other.
+`diagnostics["choice_reason"] == "same_wire"` and a message naming the
+other; one already refused for its own reason gets that text as a warning.
 """
 
 from __future__ import annotations
@@ -122,7 +122,9 @@ def flag_same_wire(ms: list[R.Measurement]) -> list[R.Measurement]:
                     diagnostics=diag,
                     engineering=_withheld(m.engineering),
                 )
-            ms[a] = replace(m, warnings=tuple(m.warnings) + (text,))
+            else:  # already refused for its own reason: say it here too
+                m = replace(m, warnings=tuple(m.warnings) + (text,))
+            ms[a] = m
     return ms
 
 

@@ -66,7 +66,26 @@ def _summary_line(d: dict) -> str:
         s += f", wire seen along {100 * diag['support_fraction']:.0f} % of the curve"
     if diag.get("span_m"):
         s += f", span {diag['span_m']:.2f} m"
-    return s + "]"
+    return s + "]" + _engineering_text(d)
+
+
+def _engineering_text(d: dict) -> str:
+    """'; clearance ... ; horizontal tension ...' for the keys a result carries."""
+    s = ""
+    if d.get("clearance_m") is not None:
+        s += f"; clearance {d['clearance_m']:.3f} m"
+        if d.get("clearance_interval_95_m"):
+            lo, hi = d["clearance_interval_95_m"]
+            s += f", 95 % interval {lo:.3f}-{hi:.3f} m"
+        s += f", lowest point {d['clearance_at_m']:.2f} m from end 1"
+    if d.get("horizontal_tension_n") is not None:
+        s += f"; horizontal tension {d['horizontal_tension_n'] / 1000:.3f} kN"
+        if d.get("horizontal_tension_interval_95_n"):
+            lo, hi = d["horizontal_tension_interval_95_n"]
+            s += f", 95 % interval {lo / 1000:.3f}-{hi / 1000:.3f} kN"
+        if d.get("model") == "parabola":
+            s += " (parabolic approximation)"
+    return s
 
 
 def _plot_path(base: str, record_path: str, n: int) -> Path:
@@ -84,7 +103,7 @@ def _cmd_measure(args) -> int:
     from . import _result as R
     from ._imageio import ImageError
     from ._measure import MeasureError, measure
-    from ._record import RecordError, load_record
+    from ._record import RecordError, load_record, load_records
 
     if not args.no_cache:
         enable_compilation_cache()
@@ -93,6 +112,13 @@ def _cmd_measure(args) -> int:
         label = str(Path(path))  # as the record's own messages name it
         rec = m = None
         inputs: set[Path] = {Path(path).resolve()}
+        try:
+            recs = load_records(path)
+        except (RecordError, ValueError, OSError):
+            recs = None  # load_record below reports it, as for any record
+        if recs is not None and len(recs) > 1:
+            failed |= _measure_photo_path(path, recs, args)
+            continue
         try:
             rec = load_record(path)
             m = measure(
@@ -149,6 +175,64 @@ def _cmd_measure(args) -> int:
         else:
             print(_summary_line(d), flush=True)
     return 1 if failed else 0
+
+
+def _measure_photo_path(path: str, recs, args) -> bool:
+    """Measure every conductor of a multi-conductor record: one line (or JSON
+    object) per conductor, one overlay with every curve. Returns True if any
+    conductor is not "ok"."""
+    from . import _result as R
+    from ._imageio import ImageError
+    from ._measure import MeasureError
+    from ._photo import measure_photo
+    from ._record import RecordError
+
+    label = str(Path(path))
+    try:
+        ms = measure_photo(
+            recs,
+            method=args.method,
+            model=args.model,
+            uncertainty=args.uncertainty,
+            progress=sys.stderr.isatty() and not args.json,
+        )
+        dicts = [m.to_dict() for m in ms]
+        if args.plot:
+            out = _plot_path(args.plot, str(path), len(args.records))
+            inputs = {Path(path).resolve()}
+            if recs[0].image_path is not None:
+                inputs.add(recs[0].image_path.resolve())
+            if out.resolve() in inputs:
+                raise MeasureError(
+                    f"--plot {out} would overwrite an input file; choose another name."
+                )
+            from . import plot
+
+            plot.overlay_photo(ms, recs[0], out)
+            for d in dicts:
+                d["plot"] = str(out)
+    except (RecordError, ImageError, MeasureError, ValueError, OSError) as e:
+        dicts = [_error_dict(R, str(e), args, label, recs[0], None, e)]
+    except Exception as e:  # one bad record must not end the others
+        msg = (
+            f"internal error ({type(e).__name__}: {e}); this is a bug in sagjax, please "
+            "report it with this record"
+        )
+        dicts = [_error_dict(R, msg, args, label, recs[0], None, e)]
+    failed = False
+    for d in dicts:
+        failed |= d["status"] != "ok"
+        tag = f"{d.get('record') or label}" + (f" [{d['conductor']}]" if d.get("conductor") else "")
+        for w in d.get("warnings") or ():
+            print(f"{tag}: warning: {w}", file=sys.stderr, flush=True)
+        if args.json:
+            print(json.dumps(d), flush=True)
+        else:
+            line = _summary_line(d)
+            if d.get("conductor"):
+                line = f"{tag}:{line[len(d.get('record') or label) + 1 :]}"
+            print(line, flush=True)
+    return failed
 
 
 def _error_dict(R, message: str, args, label: str, rec, m, exc) -> dict:

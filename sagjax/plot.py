@@ -3,6 +3,8 @@
 - `overlay`: the photo with the clicked and refined ends, the fitted curve
   and the chord, zoomed insets at both ends and at the point of largest sag,
   and the sag (with its interval) written on it.
+- `overlay_photo`: every conductor of one photo (`sagjax.measure_photo`) on
+  one picture, each curve in its colour with its status, lowest points marked.
 - `fitness_profile`: fitness against the searched sag/span ratio.
 - `posterior`: the sag posterior with its 95 % interval (uncertainty="mcmc").
 - `corner_plot`: the joint posterior of the sag and the inputs that move it
@@ -63,7 +65,44 @@ def _title(m) -> str:
     s = f"sag {m.sag_m:.3f} m"
     if m.interval_95_m:
         s += f"   95 % interval {m.interval_95_m[0]:.3f}-{m.interval_95_m[1]:.3f} m"
-    return s + f"   [{m.method}, {m.model}]"
+    s += f"   [{m.method}, {m.model}]"
+    extra = _engineering_title(m)
+    return s + (f"\n{extra}" if extra else "")
+
+
+def _engineering_title(m) -> str:
+    """'clearance 7.81 m (7.53-8.09)   horizontal tension 2.70 kN (...)' or ''."""
+    e = getattr(m, "engineering", None) or {}
+    parts = []
+    if e.get("clearance_m") is not None:
+        t = f"clearance {e['clearance_m']:.2f} m"
+        if e.get("clearance_interval_95_m"):
+            t += " ({:.2f}-{:.2f} m)".format(*e["clearance_interval_95_m"])
+        parts.append(t + f" at {e['clearance_at_m']:.1f} m from end 1")
+    if e.get("horizontal_tension_n") is not None:
+        t = f"horizontal tension {e['horizontal_tension_n'] / 1000:.2f} kN"
+        if e.get("horizontal_tension_interval_95_n"):
+            lo, hi = e["horizontal_tension_interval_95_n"]
+            t += f" ({lo / 1000:.2f}-{hi / 1000:.2f} kN)"
+        parts.append(t)
+    return "   ".join(parts)
+
+
+def _mark_lowest(ax, m, color="#ffd60a", label=True) -> None:
+    """Mark the lowest conductor point (the clearance point) if it was measured."""
+    e = getattr(m, "engineering", None) or {}
+    p = e.get("clearance_point_px")
+    if p is None or e.get("clearance_m") is None:
+        return
+    ax.plot(
+        [p[0]],
+        [p[1]],
+        "v",
+        color=color,
+        mec="black",
+        ms=9,
+        label=f"lowest point (clearance {e['clearance_m']:.2f} m)" if label else None,
+    )
 
 
 def overlay(measurement, record, out_path: str | Path | None = None, *, image=None, dpi: int = 110):
@@ -98,6 +137,7 @@ def overlay(measurement, record, out_path: str | Path | None = None, *, image=No
             mew=1.5,
             label="ends used",
         )
+    _mark_lowest(ax, m)
     ax.set_xlim(-0.5, W - 0.5)
     ax.set_ylim(H - 0.5, -0.5)
     ax.set_title(_title(m), fontsize=11)
@@ -119,6 +159,52 @@ def overlay(measurement, record, out_path: str | Path | None = None, *, image=No
             a.set_title(f"{label} (x{W / (3 * half):.0f})", fontsize=8)
             a.set_xticks([])
             a.set_yticks([])
+    if out_path is not None:
+        fig.savefig(out_path, dpi=dpi)
+        plt.close(fig)
+    return fig
+
+
+def overlay_photo(measurements, record, out_path=None, *, image=None, dpi: int = 110):
+    """Every conductor of one photo (`sagjax.measure_photo`) on one picture:
+    each fitted curve in its own colour, labelled with its name, status and
+    sag (and clearance), the clicked ends, and the lowest points marked."""
+    plt = _mpl()
+    from ._imageio import read_color
+
+    if image is None:
+        image = read_color(record.image_path, pixel_grid=record.pixel_grid)[..., ::-1]
+    elif image.ndim == 2:
+        image = np.repeat(np.clip(image, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+    H, W = image.shape[:2]
+    fig = plt.figure(figsize=(12, 7.5))
+    ax = fig.add_axes([0.03, 0.03, 0.94, 0.88])
+    ax.imshow(image, interpolation="lanczos" if max(H, W) < 3000 else "antialiased")
+    colors = ["#ff3b30", "#0a84ff", "#30d158", "#ff9f0a", "#bf5af2", "#64d2ff"]
+    for i, m in enumerate(measurements):
+        c = colors[i % len(colors)]
+        name = m.conductor or f"conductor {i + 1}"
+        what = f"sag {m.sag_m:.3f} m" if m.sag_m is not None else m.status
+        e = m.engineering or {}
+        if e.get("clearance_m") is not None:
+            what += f", clearance {e['clearance_m']:.2f} m"
+        curve = np.asarray(m.curve_px)
+        if len(curve):
+            ax.plot(curve[:, 0], curve[:, 1], "-", color=c, lw=1.0, label=f"{name}: {what}")
+        clicked = np.asarray(m.ends_px_clicked)
+        if np.all(np.isfinite(clicked)):
+            ax.plot(clicked[:, 0], clicked[:, 1], "x", color=c, ms=8, mew=2)
+        _mark_lowest(ax, m, color=c, label=False)
+    ax.set_xlim(-0.5, W - 0.5)
+    ax.set_ylim(H - 0.5, -0.5)
+    n_ok = sum(m.status == "ok" for m in measurements)
+    ax.set_title(
+        f"{len(measurements)} conductors, {n_ok} ok (x: clicked ends, v: lowest points)",
+        fontsize=11,
+    )
+    ax.legend(loc="lower right", fontsize=8, framealpha=0.7)
+    ax.set_xticks([])
+    ax.set_yticks([])
     if out_path is not None:
         fig.savefig(out_path, dpi=dpi)
         plt.close(fig)

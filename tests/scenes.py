@@ -40,3 +40,80 @@ def curve_rms_px(curve_px: np.ndarray, truth_px: np.ndarray, n: int = 800) -> fl
         t = np.clip(np.sum((p - a) * ab, axis=2) / L2, 0, 1)
         d2[i0 : i0 + 64] = np.min(np.sum((p - (a + t[..., None] * ab)) ** 2, axis=2), axis=1)
     return float(np.sqrt(np.mean(d2)))
+
+
+# A 700 x 525 px photo (the size tests/test_uncertainty.py and test_engineering
+# share, so JAX compiles once) of three phases stacked vertically on one pole
+# pair, seen broadside: sky gradient, Gaussian line-spread wires, sensor noise.
+# The curves come from `sagjax.synth`'s own physics (its Catenary and OpenCV
+# projection), not from the package's geometry, so the truth is independent.
+THREE_PHASE_HEIGHTS_M = (9.0, 10.5, 12.0)
+THREE_PHASE_SAGS_M = (1.20, 1.26, 1.32)
+CAMERA_HEIGHT_M = 1.5
+
+
+def _splat_lines(curves_px, W, H, contrast=60.0, lsf_px=1.0, noise=2.0, seed=0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+    img = 205.0 - 25.0 * yy / H + 6.0 * xx / W
+    dark = np.zeros((H, W), np.float64)
+    offs = np.arange(-4, 5)
+    for c in curves_px:
+        c = np.asarray(c, np.float64)
+        step = float(np.median(np.linalg.norm(np.diff(c, axis=0), axis=1)))
+        x0, y0 = np.rint(c[:, 0]).astype(int), np.rint(c[:, 1]).astype(int)
+        for dy in offs:
+            for dx in offs:
+                xs, ys = x0 + dx, y0 + dy
+                ok = (xs >= 0) & (xs < W) & (ys >= 0) & (ys < H)
+                g = np.exp(-0.5 * ((xs - c[:, 0]) ** 2 + (ys - c[:, 1]) ** 2) / lsf_px**2)
+                # Points `step` px apart: scale so a line has a Gaussian profile of
+                # peak `contrast` across it.
+                np.add.at(
+                    dark, (ys[ok], xs[ok]), contrast * g[ok] * step / (np.sqrt(2 * np.pi) * lsf_px)
+                )
+    img = img - dark + rng.normal(0.0, noise, (H, W))
+    return np.clip(img, 0, 255).astype(np.float32)
+
+
+@functools.cache
+def three_phase():
+    """(gray image, multi-conductor record dict, truths per conductor) of a
+    three-phase span; truths hold sag_m, catenary_c_m and clearance_m."""
+    from sagjax.synth.truth import _centreline, _make_cam
+
+    spec = synth.with_image_scale(synth.SceneSpec(position_m=(20.0, -40.0, CAMERA_HEIGHT_M)), 0.35)
+    cam = _make_cam(spec)
+    entries, truths, curves = [], [], []
+    for i, (z, sag) in enumerate(zip(THREE_PHASE_HEIGHTS_M, THREE_PHASE_SAGS_M, strict=True)):
+        cat = synth.catenary_from_sag((0.0, 0.0, z), (40.0, 0.0, z), sag)
+        ((_, px),) = _centreline(cam, cat, clip=False)
+        curves.append(px)
+        ends = np.array([cat.end_a_m, cat.end_b_m])
+        entries.append(
+            {
+                "name": "ABC"[i],
+                "ends_px": cam.project(ends).tolist(),
+                "ranges_m": np.linalg.norm(ends - cam.C, axis=1).tolist(),
+            }
+        )
+        s_low = float(np.clip(cat.s0_m, 0.0, cat.span_m))
+        truths.append(
+            {
+                "sag_m": cat.sag_m,
+                "catenary_c_m": cat.c_m,
+                "clearance_m": float(cat.points_m(np.array([s_low]))[0, 2]),
+            }
+        )
+    from sagjax.synth.truth import _levelling_deg
+
+    roll, pitch = _levelling_deg(cam.R)
+    record = {
+        "image": "three_phase.png",
+        "camera": dict(spec.camera),
+        "roll_deg": roll,
+        "pitch_deg": pitch,
+        "click_sigma_px": 2.0,
+        "conductors": entries,
+    }
+    return _splat_lines(curves, cam.width, cam.height), record, truths
