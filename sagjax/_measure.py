@@ -405,12 +405,20 @@ def _choice_message(fit, rec, model) -> str:
 
 
 def measure_many(paths, **kw):
-    """Measure several records; a failing record yields an error result, not an exception."""
+    """Measure several records; a failing record yields an error result, not an
+    exception. A record with several `conductors` gives one result per
+    conductor (`sagjax.measure_photo`), so the list may be longer than `paths`."""
+    from ._photo import _as_records, measure_photo
+
     out = []
     for p in paths:
         rec = None
         try:
-            rec = _as_record(p)  # first, so that a later failure still reports its warnings
+            recs = _as_records(p)  # first, so that a later failure still reports its warnings
+            rec = recs[0]
+            if len(recs) > 1:
+                out.extend(measure_photo(recs, **kw))
+                continue
             out.append(measure(rec, **kw))
         except (RecordError, ImageError, MeasureError, ValueError) as e:
             warnings = getattr(e, "warnings", None) or (rec.warnings if rec else ())

@@ -391,3 +391,12 @@ def test_cli_one_line_and_one_json_object_per_conductor(three, tmp_path):
     assert lines[0].startswith(f"{dup_path} [A]: sag ") and "clearance" in lines[0]
     assert lines[1].startswith(f"{dup_path} [B]: AMBIGUOUS: ")
     assert plot.is_file()  # one overlay with every curve
+
+
+def test_measure_many_gives_one_result_per_conductor(three, tmp_path):
+    path, _, _ = three
+    ms = sagjax.measure_many([path, tmp_path / "missing.json"], uncertainty="none")
+    assert [m.conductor for m in ms] == ["A", "B", "C", None]
+    assert [m.status for m in ms] == ["ok", "ok", "ok", "error"]
+    with pytest.raises(RecordError, match="measure_photo"):
+        sagjax.measure(path)
