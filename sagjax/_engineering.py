@@ -308,6 +308,11 @@ def engineering(res, rec, camera) -> dict[str, Any]:
         rows = [
             r + _extra_rows(Jg[j], g_mean, g_std, "m" if j < 2 else "n") for j, r in enumerate(rows)
         ]
+        dev = _linearity(lin, problem, theta, gamma, Jt, Jg, g_std, vals, std, use_point)
+        if ground is not None:
+            out["clearance_linearity_u"] = float(dev[0])
+        if cond is not None:
+            out["horizontal_tension_linearity_u"] = float(dev[2])
         if "mcmc" in unc and unc.get("_samples") is not None:
             vals, std, interval = _from_posterior(lin, unc, problem, g_mean, g_std, use_point)
     low_px = np.asarray(low_px)
@@ -338,6 +343,55 @@ def engineering(res, rec, camera) -> dict[str, Any]:
         if rows is not None:
             out["horizontal_tension_budget"] = _sorted(rows[2], "n")
     return out
+
+
+LINEARITY_TOL = 0.10  # as the sag's (sagjax._uncertainty.LINEARITY_TOL)
+
+
+def _linearity(lin, problem, theta, gamma, Jt, Jg, g_std, vals, std, use_point) -> np.ndarray:
+    """Per output, how far the value 2 u along the direction that moves it most
+    departs from the linear prediction, in units of u (the sag's check)."""
+    theta = np.asarray(theta)
+    probes_t, probes_g = [], []
+    for j in range(len(vals)):
+        u = max(float(std[j]), 1e-300)
+        step_t = lin.cov @ Jt[j, lin.free_idx] / u  # with step_g: moves output j by u
+        step_g = g_std**2 * Jg[j] / u
+        for sign in (-2.0, 2.0):
+            th = theta.copy()
+            th[lin.free_idx] += sign * step_t
+            probes_t.append(th)
+            probes_g.append(np.asarray(gamma) + sign * step_g)
+    q = np.asarray(
+        _quantities_batch(
+            problem, jnp.asarray(np.stack(probes_t)), jnp.asarray(np.stack(probes_g)), use_point
+        )
+    )
+    dev = np.zeros(len(vals))
+    for j in range(len(vals)):
+        u = float(std[j])
+        if u > 0:
+            lo, hi = q[2 * j, j], q[2 * j + 1, j]
+            dev[j] = max(abs(lo - (vals[j] - 2 * u)), abs(hi - (vals[j] + 2 * u))) / u
+    return dev
+
+
+def linearity_warnings(eng: dict, kind: str) -> tuple[str, ...]:
+    """Warnings for linear intervals of clearance / tension that fail the check."""
+    if kind != "linear":
+        return ()
+    out = []
+    for key, what in (
+        ("clearance_linearity_u", "clearance"),
+        ("horizontal_tension_linearity_u", "horizontal tension"),
+    ):
+        dev = eng.get(key)
+        if dev is not None and dev > LINEARITY_TOL:
+            out.append(
+                f"the linear 95 % interval of the {what} is not reliable here (its 2u end-points "
+                f"are off by {dev:.2f} u, more than {LINEARITY_TOL:g} u); use --uncertainty mcmc"
+            )
+    return tuple(out)
 
 
 def _sorted(rows, unit):

@@ -151,9 +151,11 @@ def measure(
                     progress=progress,
                 )
             # Clearance and tension: more functions of the same fitted parameters.
-            from ._engineering import engineering
+            from ._engineering import engineering, linearity_warnings
 
-            res = _replace(res, engineering=engineering(res, rec, camera))
+            eng = engineering(res, rec, camera)
+            res = _replace(res, engineering=eng)
+            rec = rec.with_(warnings=rec.warnings + linearity_warnings(eng, uncertainty))
     diag = dict(res.diagnostics)
     diag.setdefault("timings_s", {})["read"] = t_read
     diag["timings_s"]["total"] = time.perf_counter() - t0

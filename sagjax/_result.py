@@ -100,6 +100,7 @@ ENGINEERING_KEYS: tuple[str, ...] = (
     "clearance_point_px",  # that point in the photo (OpenCV px)
     "clearance_ground",  # which ground, in words
     "clearance_budget",  # rows {input, estimate, std, sensitivity, contribution_m}
+    "clearance_linearity_u",  # the linear interval's check, as the sag's (> 0.1: use mcmc)
     "conductor_type",  # name from the built-in table, if one was named
     "conductor_mass_kg_per_m",
     "tension_model",  # the formula used (and the approximation, for the parabola)
@@ -107,6 +108,7 @@ ENGINEERING_KEYS: tuple[str, ...] = (
     "horizontal_tension_std_n",
     "horizontal_tension_interval_95_n",
     "horizontal_tension_budget",  # rows with contribution_n
+    "horizontal_tension_linearity_u",
     "support_tension_n",  # [end 1, end 2]
     "support_tension_std_n",
     "support_tension_interval_95_n",  # [[lo, hi] end 1, [lo, hi] end 2]

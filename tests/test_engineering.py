@@ -253,6 +253,19 @@ def test_horizontal_tension_within_3_percent_and_covered(span):
     json.dumps(d)  # JSON-ready
 
 
+def test_linearity_of_the_derived_intervals_is_checked(span):
+    _, _, _, m = span
+    e = m.engineering
+    # A 1.2 m sag known to ~2 %: H = w S / k is close to linear over +-2 u.
+    assert 0 <= e["horizontal_tension_linearity_u"] < E.LINEARITY_TOL
+    assert 0 <= e["clearance_linearity_u"] < E.LINEARITY_TOL
+    assert not any("not reliable" in w for w in m.warnings)
+    bad = dict(e, horizontal_tension_linearity_u=0.3)
+    (w,) = E.linearity_warnings(bad, "linear")
+    assert "horizontal tension is not reliable" in w and "0.30 u" in w
+    assert E.linearity_warnings(bad, "mcmc") == ()
+
+
 def test_uncertainty_none_gives_the_estimates_without_intervals(span):
     _, gray, rec, m_lin = span
     m = sagjax.measure(rec, image=gray, uncertainty="none")
