@@ -69,6 +69,13 @@ def _summary_line(d: dict) -> str:
     return s + "]" + _engineering_text(d)
 
 
+def _force(value_n: float, scale_n: float | None = None, unit: bool = True) -> str:
+    """'1.612 kN' at or above 1 kN (of `scale_n`, default the value), else '7.2 N'."""
+    big = abs(scale_n if scale_n is not None else value_n) >= 1000
+    text = f"{value_n / 1000:.3f}" if big else f"{value_n:.1f}"
+    return text + (" kN" if big else " N") if unit else text
+
+
 def _engineering_text(d: dict) -> str:
     """'; clearance ... ; horizontal tension ...' for the keys a result carries."""
     s = ""
@@ -79,10 +86,10 @@ def _engineering_text(d: dict) -> str:
             s += f", 95 % interval {lo:.3f}-{hi:.3f} m"
         s += f", lowest point {d['clearance_at_m']:.2f} m from end 1"
     if d.get("horizontal_tension_n") is not None:
-        s += f"; horizontal tension {d['horizontal_tension_n'] / 1000:.3f} kN"
+        s += f"; horizontal tension {_force(d['horizontal_tension_n'])}"
         if d.get("horizontal_tension_interval_95_n"):
             lo, hi = d["horizontal_tension_interval_95_n"]
-            s += f", 95 % interval {lo / 1000:.3f}-{hi / 1000:.3f} kN"
+            s += f", 95 % interval {_force(lo, hi, unit=False)}-{_force(hi, hi)}"
         if d.get("model") == "parabola":
             s += " (parabolic approximation)"
     return s

@@ -80,10 +80,10 @@ def _engineering_title(m) -> str:
             t += " ({:.2f}-{:.2f} m)".format(*e["clearance_interval_95_m"])
         parts.append(t + f" at {e['clearance_at_m']:.1f} m from end 1")
     if e.get("horizontal_tension_n") is not None:
-        t = f"horizontal tension {e['horizontal_tension_n'] / 1000:.2f} kN"
+        t = f"horizontal tension {e['horizontal_tension_n'] / 1000:.3g} kN"
         if e.get("horizontal_tension_interval_95_n"):
             lo, hi = e["horizontal_tension_interval_95_n"]
-            t += f" ({lo / 1000:.2f}-{hi / 1000:.2f} kN)"
+            t += f" ({lo / 1000:.3g}-{hi / 1000:.3g} kN)"
         parts.append(t)
     return "   ".join(parts)
 
