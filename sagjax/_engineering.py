@@ -49,13 +49,16 @@ from ._geometry import height_ratio, level_rotation, span_frame
 G_M_PER_S2 = 9.80665  # standard gravity (CGPM 1901), m/s^2
 
 # Mass per metre of common bare overhead conductors, kg/m.
-# Source: ASTM B232 concentric-lay-stranded ACSR, as tabulated by manufacturers
-# (e.g. Southwire, "ACSR bare overhead conductor" data sheet: Partridge 367,
-# Linnet 463, Hawk 656, Dove 766, Drake 1094 lb/1000 ft), converted with
-# 1 lb/1000 ft = 1.48816e-3 kg/m. Cross-checked against the stranding (26 Al +
-# 7 steel wires, 2.703 and 7.78 g/cm^3, lay increment ~2 %): each agrees to
-# 0.2 %. Only conductors whose values we could check both ways are listed; for
-# any other conductor give `mass_kg_per_m` from its data sheet.
+# Source: ASTM B232 concentric-lay-stranded ACSR, 26 aluminium + 7 steel wires,
+# with the total weights manufacturers tabulate for these code words (e.g. the
+# Southwire and General Cable ACSR data sheets: Partridge 367, Linnet 463,
+# Hawk 656, Dove 766, Drake 1094 lb/1000 ft), converted with 1 lb/1000 ft =
+# 1.48816e-3 kg/m. The sheets could not be re-read where this table was
+# written (no web access), so each value was checked independently against the
+# stranding (aluminium 2.703 g/cm^3, steel 7.78 g/cm^3, steel wire 0.778 of the
+# aluminium wire's diameter, ~2 % lay increment): all agree to 0.2 %. Only
+# conductors checked both ways are listed; for any other conductor give
+# `mass_kg_per_m` from its data sheet.
 CONDUCTORS: dict[str, dict[str, Any]] = {
     "ACSR Partridge": {"mass_kg_per_m": 0.546, "size": "266.8 kcmil 26/7"},
     "ACSR Linnet": {"mass_kg_per_m": 0.689, "size": "336.4 kcmil 26/7"},

@@ -125,6 +125,22 @@ def test_parabola_tension_is_the_parabolic_approximation():
     assert out[3] == pytest.approx(out[2] + w * (cat.span_m / 2) ** 2 / (2 * cat.c_m), rel=1e-6)
 
 
+@pytest.mark.parametrize(
+    "name, kcmil",
+    [("Partridge", 266.8), ("Linnet", 336.4), ("Hawk", 477.0), ("Dove", 556.5), ("Drake", 795.0)],
+)
+def test_conductor_table_agrees_with_the_stranding(name, kcmil):
+    """26/7 ACSR: aluminium area = kcmil x 0.5067 mm^2 in 26 wires, 7 steel
+    wires of 0.778 the diameter; 2.703 and 7.78 g/cm^3; lay increments ~2.4 %
+    (aluminium layers) and ~0.4 % (steel core). A typo in the table shows here."""
+    a_al_mm2 = kcmil * 0.506707
+    a_st_mm2 = a_al_mm2 * 7 * 0.778**2 / 26
+    grams_per_m = a_al_mm2 * 2.703 * 1.024 + a_st_mm2 * 7.78 * 1.004
+    assert E.CONDUCTORS[f"ACSR {name}"]["mass_kg_per_m"] == pytest.approx(
+        grams_per_m / 1000, rel=0.005
+    )
+
+
 def test_conductor_table_lookup():
     assert E.conductor_by_name("ACSR Drake") == ("ACSR Drake", 1.628)
     assert E.conductor_by_name("drake") == ("ACSR Drake", 1.628)
