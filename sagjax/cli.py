@@ -110,7 +110,7 @@ def _cmd_measure(args) -> int:
     from . import _result as R
     from ._imageio import ImageError
     from ._measure import MeasureError, measure
-    from ._record import RecordError, load_record, load_records
+    from ._record import RecordError, load_records
 
     if not args.no_cache:
         enable_compilation_cache()
@@ -121,13 +121,15 @@ def _cmd_measure(args) -> int:
         inputs: set[Path] = {Path(path).resolve()}
         try:
             recs = load_records(path)
-        except (RecordError, ValueError, OSError):
-            recs = None  # load_record below reports it, as for any record
-        if recs is not None and len(recs) > 1:
+        except (RecordError, ValueError, OSError) as e:
+            recs = e  # reported below, as any record's error
+        if isinstance(recs, list) and len(recs) > 1:
             failed |= _measure_photo_path(path, recs, args)
             continue
         try:
-            rec = load_record(path)
+            if isinstance(recs, Exception):
+                raise recs
+            rec = recs[0]
             m = measure(
                 rec,
                 method=args.method,

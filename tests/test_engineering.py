@@ -429,3 +429,15 @@ def test_measure_many_gives_one_result_per_conductor(three, tmp_path):
     assert [m.status for m in ms] == ["ok", "ok", "ok", "error"]
     with pytest.raises(RecordError, match="measure_photo"):
         sagjax.measure(path)
+
+
+def test_cli_names_the_bad_conductor_entry(three, tmp_path):
+    path, _, _ = three
+    rec = json.loads(path.read_text())
+    rec["conductors"][1]["ranges_m"] = [44.0, 44000.0]
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(dict(rec, image=str(path.parent / rec["image"]))))
+    code, out, _ = _run_cli("measure", str(bad), "--no-cache")
+    assert code == 1
+    assert out.startswith(f"{bad}: ERROR: conductors[2] ('B'): 'ranges_m[2]' = 44000 m")
+    assert "Millimetres typed as metres?" in out
