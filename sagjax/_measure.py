@@ -157,6 +157,12 @@ def measure(
                     options=mcmc_options,
                     progress=progress,
                 )
+            # Clearance and tension: more functions of the same fitted parameters.
+            from ._engineering import engineering, linearity_warnings
+
+            eng = engineering(res, rec, camera)
+            res = _replace(res, engineering=eng)
+            rec = rec.with_(warnings=rec.warnings + linearity_warnings(eng, uncertainty))
     diag = dict(res.diagnostics)
     diag.setdefault("timings_s", {})["read"] = t_read
     diag["timings_s"]["total"] = time.perf_counter() - t0
@@ -166,6 +172,7 @@ def measure(
         diagnostics=diag,
         record=str(rec.source) if rec.source else rec.name,
         warnings=rec.warnings,
+        conductor=rec.conductor_name,
     )
 
 
@@ -407,12 +414,20 @@ def _choice_message(fit, rec, model) -> str:
 
 
 def measure_many(paths, **kw):
-    """Measure several records; a failing record yields an error result, not an exception."""
+    """Measure several records; a failing record yields an error result, not an
+    exception. A record with several `conductors` gives one result per
+    conductor (`sagjax.measure_photo`), so the list may be longer than `paths`."""
+    from ._photo import _as_records, measure_photo
+
     out = []
     for p in paths:
         rec = None
         try:
-            rec = _as_record(p)  # first, so that a later failure still reports its warnings
+            recs = _as_records(p)  # first, so that a later failure still reports its warnings
+            rec = recs[0]
+            if len(recs) > 1:
+                out.extend(measure_photo(recs, **kw))
+                continue
             out.append(measure(rec, **kw))
         except (RecordError, ImageError, MeasureError, ValueError) as e:
             warnings = getattr(e, "warnings", None) or (rec.warnings if rec else ())
