@@ -92,14 +92,16 @@ def measure_record_dicts(
     from . import _result as R
     from ._imageio import ImageError
     from ._measure import MeasureError, measure
-    from ._record import RecordError, load_record
+    from ._photo import measure_photo
+    from ._record import RecordError, load_records
 
     label = str(Path(path))
     rec = None
     try:
-        rec = load_record(path)
-        res = measure(rec, method=method, model=model, uncertainty=uncertainty)
-        results = res if isinstance(res, list | tuple) else [res]
+        recs = load_records(path)  # one Record per conductor
+        rec = recs[0]
+        kw = dict(method=method, model=model, uncertainty=uncertainty)
+        results = measure_photo(recs, **kw) if len(recs) > 1 else [measure(rec, **kw)]
         return [m.to_dict() for m in results]
     except (RecordError, ImageError, MeasureError, ValueError, OSError) as e:
         message, found = str(e), getattr(e, "warnings", None)
@@ -206,6 +208,8 @@ def result_row(d: dict) -> dict:
     for k, v in d.items():
         if k in _NOT_COLUMNS or k in ("ends_px", "ends_px_clicked"):
             continue
+        if k == "conductor":
+            v = v or ""  # a single-conductor record's results carry None
         _put_value(row, k, v)
     _ends_columns(row, "", d.get("ends_px"))
     _ends_columns(row, "clicked_", d.get("ends_px_clicked"))

@@ -211,18 +211,23 @@ def _cmd_measure(args) -> int:
         if isinstance(recs, list) and len(recs) > 1:
             failed |= _measure_photo_path(path, recs, args)
             continue
-        d = measure_to_dict(
-            path,
-            label,
-            method=args.method,
-            model=args.model,
-            uncertainty=args.uncertainty,
-            plot=_plot_path(args.plot, str(path), len(args.records)) if args.plot else None,
-            report=_plot_path(args.report, str(path), len(args.records))
-            if getattr(args, "report", None)
-            else None,
-            progress=sys.stderr.isatty() and not args.json,
-        )
+        if isinstance(recs, Exception):  # unreadable: say why, as for any record
+            from . import _result as R
+
+            d = _error_dict(R, str(recs), args.method, args.model, label, None, None, recs)
+        else:
+            d = measure_to_dict(
+                path,
+                label,
+                method=args.method,
+                model=args.model,
+                uncertainty=args.uncertainty,
+                plot=_plot_path(args.plot, str(path), len(args.records)) if args.plot else None,
+                report=_plot_path(args.report, str(path), len(args.records))
+                if getattr(args, "report", None)
+                else None,
+                progress=sys.stderr.isatty() and not args.json,
+            )
         failed |= d["status"] != "ok"
         for w in d.get("warnings") or ():
             print(f"{d.get('record') or label}: warning: {w}", file=sys.stderr, flush=True)
