@@ -25,6 +25,29 @@ clicked ends can. The rule, in order:
    `MAX_END_SLIDE_SIGMAS` click sigmas (a slide that far is onto another
    conductor or off the clicked attachment).
 
+4. **What lies around the winner** (`surroundings`), judged only for a
+   winner that passed everything above:
+   - *A conductor merged with it at the blur scale.* Each segment's mean
+     gray profile across the curve is fitted with one line and with two
+     lines of one common width (`_lineprofile`); a segment shows a merged
+     neighbour when two lines explain it better by at least
+     `MERGE_DELTA_CHI2` (noise units of the segment's own mean), the weaker
+     has at least `MERGE_MIN_SHARE` of the stronger's contrast, they lie on
+     either side of the curve, at least `MERGE_OFF_WIDTHS` from it and at
+     most `MERGE_MAX_SEP_WIDTHS` apart, and the single-line fit sits on the
+     curve (within `MERGE_ONE_ON_WIDTHS`): the curve follows the centre of
+     a ridge that is two wires, a blend. `MERGE_MIN_SEGMENTS` such
+     segments make the answer `ambiguous` ("merged_neighbour"), with where
+     on the span.
+   - *A curve on background texture.* The same segment statistic is
+     measured on parallel curves well away from the winner (`_refine.
+     clutter_snr`): where the background itself offers a ridge within
+     reach on at least `CLUTTER_MAX_RATE` of their segments (median over
+     the parallel curves), any curve fitted there would find "support", so
+     the winner must stand out: its median segment SNR at least
+     `CLUTTER_STANDOUT` times the parallel curves' median. Otherwise
+     `no_evidence` ("clutter").
+
 The continuous confidence is the winner's share of the likelihood among the
 competing hypotheses, exp(-log-odds) normalised (the clicks' log-odds, or
 the scatter's where that excludes a competitor): 1 for a lone wire, ~0.5 for
@@ -33,6 +56,7 @@ two indistinguishable ones. It is reported whatever the status.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -59,6 +83,32 @@ MAX_BESIDE_SEGMENTS = (
 # The refinement bounds each end to 3 click sigmas (`_refine.END_BOUND_SIGMAS`):
 # an end pinned at that bound wanted to go further.
 MAX_END_SLIDE_SIGMAS = 2.9
+
+
+# Merged neighbour (rule 4; `_lineprofile.MergeTest`). Chosen on family 1
+# seed 0; thresholds in noise units and line-spread widths, not pixels.
+MERGE_DELTA_CHI2 = 25.0  # chi-square drop, one line -> two (5 sigma for one extra line)
+MERGE_MIN_SHARE = 0.3  # the weaker line's contrast / the stronger's
+MERGE_OFF_WIDTHS = 0.75  # the curve this far from both lines: on neither
+# Farther apart than this the ridge map resolves the two (and the beside and
+# rival checks judge them). A lone wide wire (flat-topped profile) fits as
+# two lines ~1.2-1.5 widths apart with the curve ~0.6 widths from each:
+# inside MERGE_OFF_WIDTHS.
+MERGE_MAX_SEP_WIDTHS = 3.0
+MERGE_ONE_ON_WIDTHS = (
+    0.5  # the single-line fit this close to the curve: it sits on the merged ridge
+)
+# One segment suffices: with the curve between the two lines and on the
+# merged ridge's centre, a crossing line or a clamp does not look like this.
+# On family 1 seed 0 (120 scenes) no right answer has such a segment; the
+# one blend among the ok answers (#48, 1.41 px off) has one.
+MERGE_MIN_SEGMENTS = 1
+# Background clutter (rule 4). A junk curve can reach MIN_SUPPORT where the
+# background alone offers a ridge on ~half of the segments; on family 1
+# seed 0 the right ok answers have a clutter rate of at most 0.5 and stand
+# out by at least 2.4x (the faintest), so neither threshold touches them.
+CLUTTER_MAX_RATE = 0.4
+CLUTTER_STANDOUT = 2.0
 
 
 @dataclass(frozen=True)
@@ -111,7 +161,8 @@ class Choice:
     index: int
     status: str
     reason: (
-        str  # "", "no_wire", "partial", "rival", "fainter_rival", "beside", "scatter", "end_slid"
+        str  # "", "no_wire", "partial", "rival", "fainter_rival", "beside", "scatter", "end_slid",
+        # "merged_neighbour", "clutter"
     )
     confidence: float
     competitors: list[int] = field(default_factory=list)  # indices that could not be excluded
@@ -265,3 +316,64 @@ def choose(hyps: list[Hypothesis]) -> Choice:
     if status == R.OK and fainter:
         return Choice(best, R.AMBIGUOUS, "fainter_rival", confidence, fainter, detail)
     return Choice(best, status, reason, confidence, rivals, detail)
+
+
+def merged_segments(tests) -> np.ndarray:
+    """Bool per segment: its profile shows two conductors merged at the blur
+    scale, with the curve on the merged ridge's centre and on neither wire
+    (rule 4; `tests` from `_lineprofile.segment_merge_tests`, None for a
+    segment without one)."""
+
+    def merged(t) -> bool:
+        if t is None or t.delta_chi2 < MERGE_DELTA_CHI2 or t.minor_share < MERGE_MIN_SHARE:
+            return False
+        c1, c2 = t.two.centres_px
+        return bool(
+            c1 < 0.0 < c2  # the curve between the two lines ...
+            and t.curve_off_widths >= MERGE_OFF_WIDTHS  # ... on neither ...
+            and t.separation_widths <= MERGE_MAX_SEP_WIDTHS  # ... which the blur merges ...
+            # ... into one ridge that the curve is on.
+            and abs(t.one.centres_px[0]) <= MERGE_ONE_ON_WIDTHS * t.one.width_px
+        )
+
+    return np.array([merged(t) for t in tests], bool)
+
+
+def clutter_rate(clutter_snr: np.ndarray, snr_min: float) -> float:
+    """Median over the parallel curves of the share of their segments where
+    the background alone offers a ridge of at least `snr_min` (the segment
+    test's own threshold; rows of `_refine.clutter_snr`)."""
+    rates = [np.mean(r[np.isfinite(r)] >= snr_min) for r in clutter_snr if np.isfinite(r).any()]
+    return float(np.median(rates)) if rates else 0.0
+
+
+def surroundings(
+    choice: Choice, merge_tests, own_snr: np.ndarray, clutter_snr: np.ndarray, snr_min: float
+) -> Choice:
+    """Rule 4 on an ok choice: refuse a winner merged with a neighbour, or one
+    that does not stand out from the background's own ridges. `own_snr`:
+    the winner's segment SNRs (on the curve), `clutter_snr`: the parallel
+    curves' (`_refine.segment_snr` / `clutter_snr`), `snr_min`: the segment
+    test's threshold."""
+    if choice.status != R.OK:
+        return choice
+    detail = dict(choice.detail)
+    merged = merged_segments(merge_tests)
+    detail["merged_segments"] = np.flatnonzero(merged).tolist()
+    rate = clutter_rate(clutter_snr, snr_min)
+    own = float(np.nanmedian(own_snr)) if np.isfinite(own_snr).any() else 0.0
+    bg = float(np.nanmedian(clutter_snr)) if np.isfinite(clutter_snr).any() else 0.0
+    detail |= {"clutter_rate": rate, "own_segment_snr": own, "clutter_segment_snr": bg}
+    if merged.sum() >= MERGE_MIN_SEGMENTS:
+        detail["merged_runs"] = segment_runs(merged)
+        detail["merged_separations_px"] = [
+            float(abs(t.two.centres_px[1] - t.two.centres_px[0]))
+            for t, m in zip(merge_tests, merged, strict=True)
+            if m
+        ]
+        return dataclasses.replace(
+            choice, status=R.AMBIGUOUS, reason="merged_neighbour", detail=detail
+        )
+    if rate >= CLUTTER_MAX_RATE and own < CLUTTER_STANDOUT * bg:
+        return dataclasses.replace(choice, status=R.NO_EVIDENCE, reason="clutter", detail=detail)
+    return dataclasses.replace(choice, detail=detail)

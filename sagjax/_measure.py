@@ -288,6 +288,10 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
             "choice_reason": choice.reason,
             "hypotheses": [h.as_dict() for h in fit.hypotheses],
             "chosen_hypothesis": choice.index,
+            "merged_segments": choice.detail.get("merged_segments"),
+            "clutter_rate": choice.detail.get("clutter_rate"),
+            "own_segment_snr": choice.detail.get("own_segment_snr"),
+            "clutter_segment_snr": choice.detail.get("clutter_segment_snr"),
             "segments": st.segments.tolist(),
             "lsf_std_px": st.lsf_std_px,
             "evidence_px": fit.evidence_px,
@@ -395,6 +399,25 @@ def _choice_message(fit, rec, model) -> str:
             f"to follow the wire, {what} from the click: the curve may have slid onto another "
             f"conductor, or the click is off the attachment point. Check the click at "
             f"{' and '.join(f'end {e}' for e in ends)}."
+        )
+    if ch.reason == "merged_neighbour":
+        runs = d.get("merged_runs", [])
+        seps = d.get("merged_separations_px", [])
+        apart = f" {min(seps):.1f}-{max(seps):.1f} px apart" if seps else ""
+        return (
+            f"two conductors{apart} merge with the fitted curve at the blur scale at "
+            f"{_where(fit, runs)}, and the curve runs between them, on neither (candidate sag "
+            f"{win.sag_m:.3f} m): it may blend two wires. Photograph from where the wires "
+            "separate more, or closer; check the overlay."
+        )
+    if ch.reason == "clutter":
+        return (
+            f"the fitted curve does not stand out from the background: parallel curves away from "
+            f"it find ridges of their own along {100 * d.get('clutter_rate', 0.0):.0f} % of their "
+            f"length (median segment SNR {d.get('clutter_segment_snr', 0.0):.1f} there, "
+            f"{d.get('own_segment_snr', 0.0):.1f} on the curve; need {C.CLUTTER_STANDOUT:g}x): it "
+            "may follow sky or ground texture, not the wire. Check that the wire is visible "
+            "between the clicks, or retake with it against a plain sky."
         )
     return f"refused ({ch.reason})"
 

@@ -53,8 +53,10 @@ import numpy as np
 import optimistix as optx
 
 from . import _evidence as ev
+from . import _lineprofile as lp
+from . import _result as R
 from ._camera import Camera
-from ._conductor import MIN_SUPPORT, Hypothesis, choose, curves_apart_px, distinct
+from ._conductor import MIN_SUPPORT, Hypothesis, choose, curves_apart_px, distinct, surroundings
 from ._geometry import image_curve_px, k_from_sag_ratio, sag_ratio, span_summary
 
 # Scales (px) of the full-resolution ridge maps, coarse to fine. 1.2 px
@@ -344,6 +346,26 @@ def _half_widths(offs: np.ndarray, mean: np.ndarray, i: int, bg: float):
     return hw[0], hw[1]
 
 
+def _segment_means(prof: np.ndarray, t_frac: np.ndarray) -> np.ndarray:
+    """(N_SEGMENTS, n_offsets) mean cross-profile of each segment (NaN rows
+    where a segment has no station)."""
+    seg = np.minimum((t_frac * N_SEGMENTS).astype(int), N_SEGMENTS - 1)
+    return np.stack(
+        [
+            prof[seg == i].mean(axis=0) if np.any(seg == i) else np.full(prof.shape[1], np.nan)
+            for i in range(N_SEGMENTS)
+        ]
+    )
+
+
+def _segment_null(offs: np.ndarray, means: np.ndarray) -> tuple[float, float]:
+    """(median, robust sigma) of the segment means far (>= 4 px) from the curve."""
+    far = means[:, np.abs(offs) >= 4.0]
+    far = far[np.isfinite(far)]
+    bg = float(np.median(far))
+    return bg, float(1.4826 * np.median(np.abs(far - bg))) + 1e-6
+
+
 def _segments(offs, prof, t_frac, snr_min, width_px):
     """Per segment of N_SEGMENTS equal parts of the curve: state (on / beside /
     none) and the offset of its ridge (px).
@@ -359,17 +381,8 @@ def _segments(offs, prof, t_frac, snr_min, width_px):
     wires was tried and rejected: a curve fitted to noise collects a bias
     that does not average down, so a blank photo then showed a "wire" along a
     quarter of its span. `width_px`: the wire's LSF std (px)."""
-    seg = np.minimum((t_frac * N_SEGMENTS).astype(int), N_SEGMENTS - 1)
-    means = np.stack(
-        [
-            prof[seg == i].mean(axis=0) if np.any(seg == i) else np.full(len(offs), np.nan)
-            for i in range(N_SEGMENTS)
-        ]
-    )
-    far = means[:, np.abs(offs) >= 4.0]
-    far = far[np.isfinite(far)]
-    bg = float(np.median(far))
-    scale = float(1.4826 * np.median(np.abs(far - bg))) + 1e-6
+    means = _segment_means(prof, t_frac)
+    bg, scale = _segment_null(offs, means)
     tol, reach = ON_TOL_WIDTHS * width_px, BESIDE_REACH_WIDTHS * width_px
     state = np.zeros(N_SEGMENTS, int)
     peak_off = np.full(N_SEGMENTS, np.nan)
@@ -493,6 +506,115 @@ def wire_profile(gray: np.ndarray, stations: StationReport) -> tuple[float, floa
     return float((left + right) / 2 / 1.1774), float(abs(left - right) / max(left + right, 1e-9))
 
 
+def segment_snr(maps: Maps, curve_px: np.ndarray, reach_px: float, image_shape=None) -> np.ndarray:
+    """Per segment, the highest ridge of its mean cross-profile within
+    `reach_px` of the curve, in robust sigmas of the same segment means far
+    (>= 4 px) from the curve: the statistic `_segments` thresholds with
+    SEGMENT_SNR_MIN. Stations outside `image_shape` (H, W) are dropped; NaN
+    for a segment without stations."""
+    pts, normals, tf, _ = stations_along(curve_px)
+    if image_shape is not None:
+        H, W = image_shape
+        m = PROFILE_HALF_PX
+        inside = (
+            (pts[:, 0] >= m)
+            & (pts[:, 1] >= m)
+            & (pts[:, 0] <= W - 1 - m)
+            & (pts[:, 1] <= H - 1 - m)
+        )
+        pts, normals, tf = pts[inside], normals[inside], tf[inside]
+    if len(pts) < N_SEGMENTS:
+        return np.full(N_SEGMENTS, np.nan)
+    n_off = int(round(2 * PROFILE_HALF_PX / PROFILE_STEP_PX)) + 1
+    pad = MAX_STATIONS - len(pts)
+    offs, prof = station_profiles(
+        maps,
+        jnp.asarray(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
+        jnp.asarray(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
+        n_off,
+    )
+    offs, prof = np.asarray(offs), np.asarray(prof)[: len(pts)]
+    means = _segment_means(prof, tf)
+    bg, scale = _segment_null(offs, means)
+    near = means[:, np.abs(offs) <= reach_px]
+    out = np.full(N_SEGMENTS, np.nan)
+    ok = np.all(np.isfinite(near), axis=1)
+    out[ok] = (near[ok].max(axis=1) - bg) / scale
+    return out
+
+
+def offset_curve(curve_px: np.ndarray, offset_px: float) -> np.ndarray:
+    """The curve moved `offset_px` along its normals (a parallel curve)."""
+    c = np.asarray(curve_px, np.float64)
+    d = np.gradient(c, axis=0)
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    return c + offset_px * np.stack([-d[:, 1], d[:, 0]], axis=1)
+
+
+# Parallel curves on which the background's own "wire evidence" is measured:
+# 3, 5 and 7 profile half-lengths to either side, beyond the reach of a
+# curve's own profile and of the conductors merged with it.
+CLUTTER_OFFSETS_PX = tuple(s * m * PROFILE_HALF_PX for m in (3, 5, 7) for s in (-1, 1))
+
+
+def clutter_snr(p_gray: np.ndarray, curve_px: np.ndarray, reach_px: float) -> np.ndarray:
+    """(len(CLUTTER_OFFSETS_PX), N_SEGMENTS) `segment_snr` on the parallel
+    curves, on a station-scale ridge map of their own band: what the
+    background alone offers a curve there (sky texture, foliage, roofs)."""
+    H, W = p_gray.shape
+    curves = [offset_curve(curve_px, d) for d in CLUTTER_OFFSETS_PX]
+    keys = ev.tiles_near_points(np.concatenate(curves), PROFILE_HALF_PX + 2.0, (H, W))
+    ny, nx = -(-H // ev.TILE_PX), -(-W // ev.TILE_PX)
+    tm = ev.build_tiled_map(
+        p_gray,
+        keys,
+        partial(ev.ridge_response, sigma_px=STATION_SIGMA_PX),
+        ev.ridge_margin_px(STATION_SIGMA_PX),
+        min_slots=4 * (nx + ny),
+    )
+    maps = tiled_maps(tm)
+    return np.stack([segment_snr(maps, c, reach_px, (H, W)) for c in curves])
+
+
+MERGE_STEP_PX = 0.5  # gray profile samples across the curve: two per pixel
+MERGE_HALF_WIDTHS = 6.0  # profile half-length in line-spread widths (at least 4 px)
+
+
+def segment_gray_profiles(gray: np.ndarray, stations: StationReport):
+    """Mean gray-level profile across the curve per segment (offset 0 = the
+    curve itself, not the ridge peak: the question is what lies under the
+    curve) and the noise std of each mean, from the scatter of the segment's
+    stations about it (background changes along the segment count as
+    noise, which only makes the merge test more cautious).
+
+    Returns (offsets_px (n,), profiles (N_SEGMENTS, n), noise_gray
+    (N_SEGMENTS,)); a segment without stations has NaN rows."""
+    w = stations.lsf_std_px
+    half = max(4.0, MERGE_HALF_WIDTHS * w)
+    u = np.arange(-half, half + 1e-9, MERGE_STEP_PX)
+    q = stations.points_px[:, None, :] + u[None, :, None] * stations.normals[:, None, :]
+    img = np.ascontiguousarray(gray, np.float32)
+    prof = cv2.remap(
+        img,
+        q[..., 0].astype(np.float32),
+        q[..., 1].astype(np.float32),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    ).astype(np.float64)
+    seg = np.minimum((stations.t_frac * N_SEGMENTS).astype(int), N_SEGMENTS - 1)
+    means = np.full((N_SEGMENTS, len(u)), np.nan)
+    noise = np.full(N_SEGMENTS, np.nan)
+    for i in range(N_SEGMENTS):
+        rows = prof[seg == i]
+        if len(rows) < 3:
+            continue
+        means[i] = rows.mean(axis=0)
+        # Per offset, the std of the mean; the median over offsets is robust
+        # to the few where an edge crosses the segment.
+        noise[i] = float(np.median(rows.std(axis=0, ddof=1))) / np.sqrt(len(rows))
+    return u, means, noise
+
+
 def wire_points(stations: StationReport, max_n: int = MAX_STATIONS):
     """Padded (t, wire px, normals, weights) of the supported stations."""
     ok = stations.supported & np.isfinite(stations.offsets_px)
@@ -577,6 +699,7 @@ class RefineFit:
     polish: dict
     hypotheses: list = dataclasses.field(default_factory=list)  # distinct _conductor.Hypothesis
     choice: object = None  # _conductor.Choice (index into hypotheses)
+    surroundings: dict = dataclasses.field(default_factory=dict)  # `_surroundings` of the winner
 
 
 def coarse_factor(width_px: int, height_px: int) -> int:
@@ -878,6 +1001,40 @@ def _hypothesis(p: _Problem, fine: Maps, k, ends_px, source: str) -> Hypothesis:
     )
 
 
+MERGE_WIDTH_FACTORS = np.geomspace(0.4, 1.5, 8)  # line widths tried, x the measured LSF std
+# A lone wire as wide as sqrt(12) LSF stds measures as one LSF std (a bar's
+# std is its width / sqrt(12)): bar widths tried for the single line.
+MERGE_BAR_FACTORS = np.arange(0.0, 3.51, 0.5)
+MERGE_SHAPE_TOL = 0.05  # line-shape model error per sample, share of the line's contrast
+
+
+def _surroundings(p: _Problem, fine: Maps, win: Hypothesis) -> dict:
+    """Step 6's evidence: per-segment one-vs-two-line tests of the gray
+    profile across the winner (blur widths from 0.4 to 1.5 times the
+    measured line-spread std: the measurement is widened by a merged
+    neighbour and by the wire's own width; the single line may be a wide
+    wire), and the segment SNRs of the winner and of parallel curves away
+    from it."""
+    st = win.stations
+    u, prof, noise = segment_gray_profiles(p.gray, st)
+    tests = lp.segment_merge_tests(
+        u,
+        prof,
+        noise,
+        st.lsf_std_px,
+        1.0 / MERGE_STEP_PX,
+        MERGE_WIDTH_FACTORS,
+        MERGE_BAR_FACTORS,
+        MERGE_SHAPE_TOL,
+    )
+    w = st.lsf_std_px
+    return {
+        "merge_tests": tests,
+        "own_snr": segment_snr(fine, win.curve_px, ON_TOL_WIDTHS * w, p.gray.shape),
+        "clutter_snr": clutter_snr(p.gray, win.curve_px, BESIDE_REACH_WIDTHS * w),
+    }
+
+
 def fit_refine(
     gray: np.ndarray,
     camera: Camera,
@@ -975,7 +1132,16 @@ def fit_refine(
     hyps = distinct(hyps)
     choice = choose(hyps)
     win = hyps[choice.index]
-    p.lap("choice", t0)
+    t0 = p.lap("choice", t0)
+
+    # 6. what lies around an accepted winner: a conductor merged with it at
+    # the blur scale, and the background's own ridges (`_conductor.surroundings`).
+    around = _surroundings(p, fine, win) if choice.status == R.OK else {}
+    if around:
+        choice = surroundings(
+            choice, around["merge_tests"], around["own_snr"], around["clutter_snr"], SEGMENT_SNR_MIN
+        )
+    p.lap("surroundings", t0)
 
     t0 = time.perf_counter()
     # "Before" = the grid's best curve through the clicked ends, on the same map
@@ -1015,6 +1181,7 @@ def fit_refine(
         fine_maps=fine,
         hypotheses=hyps,
         choice=choice,
+        surroundings=around,
     )
 
 

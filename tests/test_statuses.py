@@ -135,6 +135,17 @@ def scene(name: str) -> tuple[np.ndarray, dict]:
         # click is on the insulator cap, or on another conductor's insulator).
         ends = ENDS + np.array([[0.0, 3.6], [0.0, 0.0]])
         return draw([wire_curve(RATIO, ends)]), record(click_sigma_px=1.0)
+    if name == "merged":
+        # Two conductors 3 line-spread widths apart (LSF 1 px) with the clicks
+        # between them: the ridge map shows one ridge, and the curve through
+        # the clicks runs on its centre, between the wires (a blend).
+        n = normals(c)
+        return draw([c - 1.5 * n, c + 1.5 * n]), record()
+    if name == "striped":
+        # The wire in front of a background of parallel lines as strong as it
+        # every 8 px (siding, a tiled roof): nothing tells the curve from the
+        # background's own lines.
+        return draw([c + np.array([0.0, 8.0 * k]) for k in range(-9, 10)], contrast=40.0), record()
     if name == "short":
         return draw([c]), record(ends_px=[[500.0, 300.0], [580.0, 302.0]])
     raise KeyError(name)
@@ -157,6 +168,8 @@ CASES = [
     ("bump", R.AMBIGUOUS, "beside", ("MAX_BESIDE_SEGMENTS", 99)),
     ("wiggle", R.AMBIGUOUS, "scatter", ("MAX_SCATTER_WIDTHS", 99.0)),
     ("end_off", R.AMBIGUOUS, "end_slid", ("MAX_END_SLIDE_SIGMAS", 99.0)),
+    ("merged", R.AMBIGUOUS, "merged_neighbour", ("MERGE_MIN_SEGMENTS", 99)),
+    ("striped", R.NO_EVIDENCE, "clutter", ("CLUTTER_MAX_RATE", 2.0)),
 ]
 
 
@@ -180,6 +193,17 @@ def test_partial_evidence_says_where_the_wire_is_missing():
     assert "not seen at x" in m.message
     xs = [int(v) for v in m.message.split("not seen at x ")[1].split(" px")[0].split("-")]
     assert 330 <= xs[0] <= 500 and 830 <= xs[1] <= 1000, m.message
+
+
+def test_merged_neighbour_says_where_and_how_far_apart():
+    img, rec = scene("merged")
+    m = measure(img, rec=rec)
+    assert "merge with the fitted curve" in m.message and " px apart" in m.message, m.message
+    # The two drawn wires are 3.0 px apart; the two-line fits say so within
+    # half a pixel.
+    seps = m.fit.choice.detail["merged_separations_px"]
+    assert 2.5 <= min(seps) <= max(seps) <= 3.5, seps
+    assert "x " in m.message.split("blur scale at")[1]
 
 
 def test_rival_conductors_keep_both_candidate_sags():

@@ -1,0 +1,229 @@
+"""One line or two: is a wire's cross-profile a single conductor, or two
+conductors merged at the blur scale?
+
+Phases on a crossarm photographed broadside run a few pixels apart; where
+they come within ~2-3 line-spread widths of each other the ridge map shows a
+single, wider ridge, and a curve fitted to it may sit on either wire or
+between them. The gray-level profile across the wire still tells them apart
+when it is averaged along a segment of the span: two lines of the photo's own
+line-spread width w, a distance d apart, are not one line of width w.
+
+The model of a profile sampled at offsets u (px, across the curve):
+
+    p(u) = b0 + b1 u + sum_i a_i exp(-(u - c_i)^2 / (2 w^2))
+
+with w fixed (the wire's line-spread std measured in the photo,
+`_refine.wire_profile`), a straight background (b0, b1: a sky gradient or the
+flank of an edge), and one or two lines. Given the centres the model is
+linear, so each fit is an exact least-squares solve on a grid of centres
+(no optimiser, no start point to get wrong). The comparison is the drop in
+chi-square from one line to two, in units of the noise of the profile
+itself: a likelihood ratio (Gaussian noise), judged against a threshold in
+noise units, with the separation and the curve's position in units of w.
+
+Pure NumPy functions on one profile; `merged_segments` applies them to the
+mean profiles of the segments of a curve.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+CENTRE_STEP_WIDTHS = 0.1  # grid of line centres, in units of w
+CENTRE_REACH_WIDTHS = 3.0  # centres searched within +-this many w of the curve
+
+
+@dataclass(frozen=True)
+class LineFit:
+    """Least-squares fit of n lines of fixed width (px) plus a straight background."""
+
+    centres_px: np.ndarray  # (n,) offsets across the curve
+    amplitudes: np.ndarray  # (n,) gray levels (negative: a dark line)
+    background: np.ndarray  # (2,) b0, b1
+    rss: float  # residual sum of squares (gray^2)
+    width_px: float  # the lines' std
+    bar_px: float = 0.0  # the line's own width before the blur (0: thin)
+
+
+def line_design(
+    offsets_px: np.ndarray, centres_px: np.ndarray, width_px: float, bar_px: float = 0.0
+) -> np.ndarray:
+    """Design matrix (n_samples, 2 + n_lines) for the given centres: columns
+    1, u, then one unit-height line per centre: a Gaussian of std
+    `width_px`, or with `bar_px` > 0 a bar that wide blurred by it (a wire
+    wider than the blur: flat-topped), as the mean of Gaussians across the
+    bar (no more than a third of a std apart)."""
+    u = np.asarray(offsets_px, np.float64)
+    c = np.atleast_1d(np.asarray(centres_px, np.float64))
+    n = 1 if bar_px <= 0 else int(np.ceil(3.0 * bar_px / width_px)) + 1
+    x = np.linspace(-0.5 * bar_px, 0.5 * bar_px, n)
+    g = np.exp(-0.5 * ((u[:, None, None] - c[None, :, None] - x) / width_px) ** 2).mean(axis=2)
+    g /= np.exp(-0.5 * (x / width_px) ** 2).mean()
+    return np.column_stack([np.ones_like(u), u, g])
+
+
+def centre_grid(width_px: float) -> np.ndarray:
+    """Candidate centres (px): +-CENTRE_REACH_WIDTHS w in steps of CENTRE_STEP_WIDTHS w."""
+    n = int(round(CENTRE_REACH_WIDTHS / CENTRE_STEP_WIDTHS))
+    return np.arange(-n, n + 1) * CENTRE_STEP_WIDTHS * width_px
+
+
+def _pairs(n_lines: int, n_grid: int) -> np.ndarray:
+    """Rows of centre-grid indices to try: each grid point (one line), or
+    each ordered pair at least half a width apart (two lines: closer is one
+    line of another width)."""
+    if n_lines == 1:
+        return np.arange(n_grid)[:, None]
+    i, j = np.triu_indices(n_grid, k=1)
+    keep = (j - i) * CENTRE_STEP_WIDTHS >= 0.5
+    return np.stack([i[keep], j[keep]], axis=1)
+
+
+def fit_lines(
+    offsets_px, profiles, n_lines: int, width_px: float, widths_px=None, bars_px=(0.0,)
+) -> list[LineFit]:
+    """The least-squares best `n_lines` lines for each profile (rows of
+    `profiles`), all lines of one width: `width_px`, or the best of
+    `widths_px`, and one bar width, the best of `bars_px` (0: a thin line).
+    Centres on `centre_grid(width_px)`.
+
+    Every candidate's normal equations come from one Gram matrix of the
+    basis (background and a line at every grid centre), so a grid of ~2000
+    pairs costs one small batched solve, shared by all profiles."""
+    u = np.asarray(offsets_px, np.float64)
+    Y = np.atleast_2d(np.asarray(profiles, np.float64))  # (S, n)
+    g = centre_grid(width_px)
+    rows = _pairs(n_lines, len(g))
+    idx = np.concatenate([np.broadcast_to([0, 1], (len(rows), 2)), 2 + rows], axis=1)
+    yy = np.sum(Y * Y, axis=1)
+    best_rss = np.full(len(Y), np.inf)
+    best: list[LineFit | None] = [None] * len(Y)
+    shapes = [
+        (float(w), float(b))
+        for w in np.atleast_1d(width_px if widths_px is None else widths_px)
+        for b in bars_px
+    ]
+    for w, b in shapes:
+        basis = line_design(u, g, w, b).T  # (2 + m, n)
+        M = basis @ basis.T
+        AtA = M[idx[:, :, None], idx[:, None, :]]  # (P, k, k)
+        # A tiny ridge keeps near-coincident pairs solvable; it is far below
+        # any real line's contribution.
+        AtA = AtA + 1e-9 * np.eye(idx.shape[1])
+        Atb = (basis @ Y.T)[idx]  # (P, k, S)
+        coef = np.linalg.solve(AtA, Atb)
+        rss = yy[None, :] - np.sum(coef * Atb, axis=1)  # (P, S)
+        k = np.argmin(rss, axis=0)
+        for s_i, k_i in enumerate(k):
+            if rss[k_i, s_i] < best_rss[s_i]:
+                best_rss[s_i] = rss[k_i, s_i]
+                c = coef[k_i, :, s_i]
+                # The RSS again from the residuals: the Gram form above
+                # cancels digits when the lines fit almost exactly.
+                r = Y[s_i] - line_design(u, g[rows[k_i]], w, b) @ c
+                best[s_i] = LineFit(g[rows[k_i]], c[2:], c[:2], float(r @ r), w, b)
+    return best
+
+
+def fit_one_line(offsets_px, profile, width_px: float, widths_px=None, bars_px=(0.0,)) -> LineFit:
+    """The best single line (see `fit_lines`)."""
+    return fit_lines(offsets_px, profile, 1, width_px, widths_px, bars_px)[0]
+
+
+def fit_two_lines(offsets_px, profile, width_px: float, widths_px=None) -> LineFit:
+    """The best pair of lines of one common width, centres ordered c1 < c2
+    (see `fit_lines`)."""
+    return fit_lines(offsets_px, profile, 2, width_px, widths_px)[0]
+
+
+@dataclass(frozen=True)
+class MergeTest:
+    """One profile judged: one line, or two merged at the blur scale."""
+
+    delta_chi2: float  # chi-square drop from one line to two (noise units)
+    separation_widths: float  # |c2 - c1| / w of the two-line fit
+    minor_share: float  # weaker line's |amplitude| / stronger's (0 if opposite signs)
+    curve_off_widths: float  # min |c_i| / w: how far the curve (u = 0) is from either line
+    one: LineFit
+    two: LineFit
+
+
+def merge_test(
+    offsets_px,
+    profile,
+    noise_gray: float,
+    width_px: float,
+    samples_per_px: float = 1.0,
+    width_factors=None,
+    bar_factors=(0.0,),
+    shape_tol: float = 0.0,
+) -> MergeTest:
+    """One line vs two on one profile.
+
+    `width_px`: the line-spread std (px); with `width_factors` (e.g.
+    0.5-1.5) both models also choose their width among `width_px` times
+    those (one common width for a pair: the same optics blur both wires), so
+    that a measured width that is off, or a wire that is simply wider, is
+    not taken for a second line. `noise_gray`: the std of the profile's
+    noise per sample; `samples_per_px`: how many samples share one pixel of
+    independent noise (profiles sampled every half pixel carry about half as
+    much information per sample), so that the chi-square counts independent
+    pixels. `bar_factors` (x `width_px`): the single line may also be a wire
+    that wide before the blur (flat-topped: a near, thick conductor), which
+    two thin lines would otherwise fit better. Separations and the curve's
+    offset are in units of the two-line fit's width."""
+    widths = None if width_factors is None else width_px * np.asarray(width_factors, float)
+    bars = width_px * np.asarray(bar_factors, float)
+    one = fit_one_line(offsets_px, profile, width_px, widths, bars)
+    two = fit_two_lines(offsets_px, profile, width_px, widths)
+    return _judge(one, two, noise_gray, samples_per_px, shape_tol)
+
+
+def _judge(
+    one: LineFit, two: LineFit, noise_gray: float, samples_per_px: float, shape_tol: float
+) -> MergeTest:
+    # The line model is only as good as the real line-spread shape (a
+    # rendered or photographed wire is not exactly a blurred bar): a shape
+    # error of `shape_tol` of the line's contrast per sample counts as noise,
+    # so a strong lone wire is not "two lines" for its shape alone.
+    var = max(noise_gray, 1e-9) ** 2 + (shape_tol * float(np.abs(one.amplitudes[0]))) ** 2
+    delta = (one.rss - two.rss) / (var * max(samples_per_px, 1.0))
+    a = two.amplitudes
+    same_sign = np.sign(a[0]) == np.sign(a[1]) and np.sign(a[0]) == np.sign(one.amplitudes[0])
+    big = max(float(np.max(np.abs(a))), 1e-12)
+    minor = float(np.min(np.abs(a)) / big) if same_sign else 0.0
+    return MergeTest(
+        delta_chi2=float(max(delta, 0.0)),
+        separation_widths=float(abs(two.centres_px[1] - two.centres_px[0]) / two.width_px),
+        minor_share=minor,
+        curve_off_widths=float(np.min(np.abs(two.centres_px)) / two.width_px),
+        one=one,
+        two=two,
+    )
+
+
+def segment_merge_tests(
+    offsets_px: np.ndarray,
+    profiles: np.ndarray,
+    noise_gray: np.ndarray,
+    width_px: float,
+    samples_per_px: float,
+    width_factors=None,
+    bar_factors=(0.0,),
+    shape_tol: float = 0.0,
+) -> list[MergeTest | None]:
+    """`merge_test` on each segment's mean profile (rows of `profiles`);
+    None where a segment has no profile."""
+    ok = np.all(np.isfinite(profiles), axis=1) & np.isfinite(noise_gray) & (noise_gray > 0)
+    out: list[MergeTest | None] = [None] * len(profiles)
+    if not ok.any():
+        return out
+    widths = None if width_factors is None else width_px * np.asarray(width_factors, float)
+    bars = width_px * np.asarray(bar_factors, float)
+    ones = fit_lines(offsets_px, profiles[ok], 1, width_px, widths, bars)
+    twos = fit_lines(offsets_px, profiles[ok], 2, width_px, widths)
+    for i, one, two in zip(np.flatnonzero(ok), ones, twos, strict=True):
+        out[i] = _judge(one, two, float(noise_gray[i]), samples_per_px, shape_tol)
+    return out
