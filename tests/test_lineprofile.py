@@ -107,7 +107,8 @@ def test_two_lines_one_width_apart_look_like_one():
 
 def test_the_rule_calls_a_blend_between_two_lines_3_widths_apart():
     # Width unknown (free, bar allowed), contrast 30: the curve between two
-    # lines 3 widths apart is a blend; on one of them, it is not.
+    # lines 3 widths apart is called a blend in at least 80 % of noise
+    # draws (a single segment; the pipeline sees 16); on one of them, never.
     between = trials([-1.5, 1.5], amp=-30.0, seed=5, settings=PIPELINE)
     assert merged(between).mean() >= 0.8
     on_one = trials([0.0, 3.0], amp=-30.0, seed=6, settings=PIPELINE)
