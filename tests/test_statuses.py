@@ -138,7 +138,9 @@ def scene(name: str) -> tuple[np.ndarray, dict]:
     if name == "merged":
         # Two conductors 3 line-spread widths apart (LSF 1 px) with the clicks
         # between them: the ridge map shows one ridge, and the curve through
-        # the clicks runs on its centre, between the wires (a blend).
+        # the clicks runs on its centre, between the wires (a blend). The
+        # wire-point localisation resolves the two, so the scatter check
+        # refuses it first (`EARLIER_CHECKS`).
         n = normals(c)
         return draw([c - 1.5 * n, c + 1.5 * n]), record()
     if name == "striped":
@@ -175,8 +177,26 @@ CASES = [
 ]
 
 
+# Checks that run before the one under test and also catch its scene: switched
+# off so that the test sees that one check alone. Two wires 3 widths apart are
+# resolved by the wire-point localisation, so their points also scatter.
+EARLIER_CHECKS = {"merged": [("MAX_SCATTER_WIDTHS", 99.0)]}
+
+
+def _isolate(name, monkeypatch):
+    for attr, value in EARLIER_CHECKS.get(name, []):
+        monkeypatch.setattr(C, attr, value)
+
+
+def test_merged_blend_is_refused_by_scatter_first():
+    img, rec = scene("merged")
+    m = measure(img, rec=rec)
+    assert (m.status, m.diagnostics["choice_reason"]) == (R.AMBIGUOUS, "scatter"), m.message
+
+
 @pytest.mark.parametrize("name,status,reason,off", CASES, ids=[c[0] for c in CASES])
 def test_each_refusal_is_produced_and_needs_its_check(name, status, reason, off, monkeypatch):
+    _isolate(name, monkeypatch)
     img, rec = scene(name)
     m = measure(img, rec=rec)
     assert (m.status, m.diagnostics["choice_reason"]) == (status, reason), m.message
@@ -197,7 +217,8 @@ def test_partial_evidence_says_where_the_wire_is_missing():
     assert 330 <= xs[0] <= 500 and 830 <= xs[1] <= 1000, m.message
 
 
-def test_merged_neighbour_says_where_and_how_far_apart():
+def test_merged_neighbour_says_where_and_how_far_apart(monkeypatch):
+    _isolate("merged", monkeypatch)
     img, rec = scene("merged")
     m = measure(img, rec=rec)
     assert "merge with the fitted curve" in m.message and " px apart" in m.message, m.message
