@@ -233,11 +233,31 @@ def test_api_save_refuses_to_write_outside_the_folder(server, app_folder):
     assert not (app_folder.parent / "evil.record.json").exists()
 
 
+def _announce_upload(server: str, name: str, n_bytes: int) -> tuple[int, dict]:
+    """PUT headers announcing n_bytes, then read the answer before sending a
+    body: the server refuses an oversize upload from its Content-Length
+    alone. (Sending the whole body races that early answer: the client then
+    sees a broken pipe instead of the 413, as one CI run did.)"""
+    import http.client
+    from urllib.parse import urlsplit
+
+    u = urlsplit(server)
+    conn = http.client.HTTPConnection(u.hostname, u.port, timeout=WARM_TIMEOUT_S)
+    try:
+        conn.putrequest("PUT", f"/api/upload?name={name}")
+        conn.putheader("Content-Length", str(n_bytes))
+        conn.endheaders()
+        r = conn.getresponse()
+        return r.status, json.loads(r.read())
+    finally:
+        conn.close()
+
+
 def test_api_upload_checks_type_and_size(server, app_folder):
     url = f"{server}/api/upload?name="
     status, body = request(url + "notes.jpg", b"this is text, not a photo", method="PUT")
     assert status == 415 and "not a photo" in body["error"], body
-    status, body = request(url + "big.jpg", b"\xff\xd8\xff" + bytes(UPLOAD_LIMIT), method="PUT")
+    status, body = _announce_upload(server, "big.jpg", UPLOAD_LIMIT + 4)
     assert status == 413 and "limit" in body["error"], body
     status, body = request(url + "broken.jpg", b"\xff\xd8\xff\xe0garbage", method="PUT")
     assert status == 415 and "cannot be read" in body["error"], body
