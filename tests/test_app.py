@@ -138,19 +138,27 @@ def server(app_folder):
     app = create_app(app_folder, warm_up=True, max_upload_bytes=UPLOAD_LIMIT)
     with serve(app) as url:
         yield url
+        # A warm-up thread still inside an XLA compilation when the
+        # interpreter exits aborts it ("terminate called ..."), as a run of a
+        # few of these tests showed: wait for it before shutting down.
+        _wait_warm(url)
 
 
-@pytest.fixture(scope="module")
-def warm(server):
-    """The server once its start-up compilation is done."""
+def _wait_warm(url: str) -> dict:
     deadline = time.time() + WARM_TIMEOUT_S
     while True:
-        status, st = request(f"{server}/api/status")
+        status, st = request(f"{url}/api/status")
         assert status == 200
         if st["warm"]:
             return st
         assert time.time() < deadline, st
         time.sleep(0.5)
+
+
+@pytest.fixture(scope="module")
+def warm(server):
+    """The server once its start-up compilation is done."""
+    return _wait_warm(server)
 
 
 # ----------------------------------------------------------------------------- paths
