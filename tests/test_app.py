@@ -25,6 +25,7 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+from support import CHROMIUM, CHROMIUM_ARGS, sync_playwright_or_skip
 
 from sagjax import cli
 from sagjax.app import _paths as P
@@ -34,17 +35,6 @@ from sagjax.samples import demo_record_path
 uvicorn = pytest.importorskip("uvicorn")
 from sagjax.app import create_app  # noqa: E402
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 UPLOAD_LIMIT = 1_000_000  # small, so that the size check is cheap to test
 # The first measurement of the demo's size compiles (25-55 s on 2 busy cores).
 WARM_TIMEOUT_S = 600
@@ -356,13 +346,8 @@ def test_cli_app_errors_are_one_line(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def browser():
-    if not CHROMIUM.exists():
-        why = f"{CHROMIUM} is missing (apt-get install chromium)"
-        if os.environ.get("SAGJAX_REQUIRE_BROWSER") == "1":
-            pytest.fail(f"SAGJAX_REQUIRE_BROWSER=1 but {why}")
-        pytest.skip(why)
-    sync_api = pytest.importorskip("playwright.sync_api")
-    with sync_api.sync_playwright() as pw:
+    sync_playwright = sync_playwright_or_skip()
+    with sync_playwright() as pw:
         b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
         yield b
         b.close()

@@ -10,8 +10,6 @@ compiling it again (that is what the cache is for on a real cluster too).
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import logging
 import math
@@ -27,22 +25,15 @@ pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
 
 from distributed import LocalCluster  # noqa: E402
+from support import run_cli
 
-from sagjax import campaign, cli, synth  # noqa: E402
+from sagjax import campaign, synth  # noqa: E402
 
 N_SCENES = 40
 IMAGE_SIZE = (640, 480)
 STOP_AFTER = 8  # records stored before the simulated interrupt
 
 
-def run_cli(*argv: str) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = cli.main(list(argv))
-        except SystemExit as e:
-            code = e.code if isinstance(e.code, int) else 1
-    return code, out.getvalue(), err.getvalue()
 
 
 @pytest.fixture(scope="module")

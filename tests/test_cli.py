@@ -8,16 +8,14 @@ process-wide JAX setting) out of the test session.
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import re
 import shutil
 from pathlib import Path
 
 import pytest
+from support import run_cli
 
-from sagjax import cli
 from sagjax.samples import demo_record_path
 
 STATUSES = {
@@ -31,15 +29,6 @@ STATUSES = {
 }
 
 
-def run_cli(*argv: str) -> tuple[int, str, str]:
-    """(exit code, stdout, stderr) of `sagjax ARGV...`; argparse's SystemExit becomes a code."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = cli.main(list(argv))
-        except SystemExit as e:  # --help and usage errors
-            code = e.code if isinstance(e.code, int) else 1
-    return code, out.getvalue(), err.getvalue()
 
 
 @pytest.fixture(scope="module")

@@ -14,10 +14,9 @@ import dataclasses
 
 import numpy as np
 import pytest
+from scenes import decode
 
 from sagjax import measure, synth
-
-from scenes import decode
 
 BASE = synth.SceneSpec(
     n_trees=1,

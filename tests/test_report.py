@@ -10,41 +10,15 @@ compiles for, so a full run compiles it once).
 from __future__ import annotations
 
 import base64
-import contextlib
-import io
-import os
 import re
 import shutil
 from pathlib import Path
 
 import pytest
+from support import CHROMIUM, CHROMIUM_ARGS, run_cli, sync_playwright_or_skip
 
-from sagjax import cli, report
+from sagjax import report
 from sagjax.samples import demo_record_path
-
-CHROMIUM = "/usr/bin/chromium"
-# Flags for a sandbox-less container without network: no GPU, no background
-# fetches (component updates, sync, QUIC), no first-run dialogs.
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
-
-
-def run_cli(*argv: str) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = cli.main(list(argv))
-        except SystemExit as e:
-            code = e.code if isinstance(e.code, int) else 1
-    return code, out.getvalue(), err.getvalue()
 
 
 @pytest.fixture(scope="module")
@@ -122,26 +96,14 @@ def test_report_never_overwrites_an_input(tmp_path):
     assert photo.read_bytes() == before
 
 
-def _browser_or_skip():
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        reason = "playwright is not installed (pip install playwright; it is in the dev extra)"
-    else:
-        if os.path.exists(CHROMIUM):
-            return sync_playwright
-        reason = f"no Chromium at {CHROMIUM} (Debian: apt-get install -y chromium)"
-    if os.environ.get("SAGJAX_REQUIRE_BROWSER") == "1":
-        pytest.fail(f"SAGJAX_REQUIRE_BROWSER=1 but {reason}")
-    pytest.skip(reason)
 
 
 def test_report_opens_in_headless_chromium(demo_report, tmp_path):
-    sync_playwright = _browser_or_skip()
+    sync_playwright = sync_playwright_or_skip()
     path, line = demo_report
     requests = []
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
         try:
             page = browser.new_page(viewport={"width": 1200, "height": 900})
             page.on("request", lambda r: requests.append(r.url))
