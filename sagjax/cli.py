@@ -107,6 +107,16 @@ def _plot_path(base: str, record_path: str, n: int) -> Path:
     return p.with_name(f"{p.stem}-{tag}{p.suffix or '.png'}")
 
 
+def _output_path(path, option: str, inputs: set[Path]) -> Path:
+    """`path` as the file an option writes, refused if it is one of the inputs."""
+    from ._measure import MeasureError
+
+    out = Path(path)
+    if out.resolve() in inputs:
+        raise MeasureError(f"{option} {out} would overwrite an input file; choose another name.")
+    return out
+
+
 def measure_to_dict(
     record,
     label: str,
@@ -145,14 +155,10 @@ def measure_to_dict(
             rec = load_record(record)
         m = measure(rec, method=method, model=model, uncertainty=uncertainty, progress=progress)
         d = m.to_dict()
+        if rec.image_path is not None:
+            inputs.add(rec.image_path.resolve())
         if plot:
-            if rec.image_path is not None:
-                inputs.add(rec.image_path.resolve())
-            out = Path(plot)
-            if out.resolve() in inputs:
-                raise MeasureError(
-                    f"--plot {out} would overwrite an input file; choose another name."
-                )
+            out = _output_path(plot, "--plot", inputs)
             from . import plot as P
 
             P.overlay(m, rec, out)
@@ -171,13 +177,7 @@ def measure_to_dict(
                     fn(m, p)
                     d[f"plot_{tag}"] = str(p)
         if report:
-            if rec.image_path is not None:
-                inputs.add(rec.image_path.resolve())
-            out = Path(report)
-            if out.resolve() in inputs:
-                raise MeasureError(
-                    f"--report {out} would overwrite an input file; choose another name."
-                )
+            out = _output_path(report, "--report", inputs)
             from .report import write_span_report
 
             write_span_report(m, rec, out)
@@ -270,14 +270,12 @@ def _measure_photo_path(path: str, recs, args) -> bool:
         )
         dicts = [m.to_dict() for m in ms]
         if args.plot:
-            out = _plot_path(args.plot, str(path), len(args.records))
             inputs = {Path(path).resolve()}
             if recs[0].image_path is not None:
                 inputs.add(recs[0].image_path.resolve())
-            if out.resolve() in inputs:
-                raise MeasureError(
-                    f"--plot {out} would overwrite an input file; choose another name."
-                )
+            out = _output_path(
+                _plot_path(args.plot, str(path), len(args.records)), "--plot", inputs
+            )
             from . import plot
 
             plot.overlay_photo(ms, recs[0], out)
