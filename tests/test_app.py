@@ -557,3 +557,76 @@ def test_browser_zoom_loads_full_resolution_and_a_marker_drags(page):
     assert after[1] == pytest.approx(aim["y"], abs=1 / scale + 1e-6)
     assert float(pg.input_value("#x1")) == pytest.approx(after[0], abs=0.005)
     assert pg.evaluate("window.sagjax.state.ends[1]") is None  # a drag is not a click
+
+
+# ----------------------------------------------------------------------------- shutdown
+
+
+@pytest.mark.parametrize("presses", [1, 2])
+def test_ctrl_c_during_the_warm_up_exits_cleanly(tmp_path, presses):
+    """`sagjax app` interrupted (SIGINT, as Ctrl-C sends) while its start-up
+    compilation runs: a clean exit, no "Aborted" from a warm-up thread still
+    inside XLA when the interpreter exits (SIGABRT, "terminate called ...",
+    before the fix). One Ctrl-C waits for the compilation under way and exits
+    0; a second one quits at once with 130."""
+    import re
+    import signal
+    import subprocess
+    import sys
+
+    import cv2
+    import numpy as np
+
+    # Any 640 x 480 photo: the warm-up then compiles on the demo scene resized to it.
+    cv2.imwrite(str(tmp_path / "p.png"), np.full((480, 640), 200, np.uint8))
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sagjax.cli",
+            "app",
+            str(tmp_path),
+            "--no-browser",
+            "--port",
+            "0",
+            "--no-cache",
+        ],  # fmt: skip
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    err_lines = []
+    try:
+        line = proc.stdout.readline()
+        m = re.search(r"at (http://127\.0\.0\.1:\d+)/", line)
+        assert m, line
+        deadline = time.time() + 120
+        while True:  # until the warm-up thread is compiling
+            status, st = request(f"{m.group(1)}/api/status")
+            assert status == 200 and not st["warm"], st  # a compile takes far longer than this
+            if st["warm_up"]["note"] == "compiling":
+                break
+            assert time.time() < deadline, st
+            time.sleep(0.1)
+        # Inside XLA's compilation by now (6 and 15 s aborted the unfixed app;
+        # the whole compile takes 25-55 s on 2 busy cores).
+        time.sleep(6.0)
+        status, st = request(f"{m.group(1)}/api/status")
+        assert status == 200 and not st["warm"], st  # else this test tests nothing
+        proc.send_signal(signal.SIGINT)
+        if presses == 2:
+            while "stopping once" not in (err_lines or [""])[-1]:
+                err_lines.append(proc.stderr.readline())
+                assert err_lines[-1], err_lines  # EOF before the app said it waits
+            proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=WARM_TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    err = "".join(err_lines) + err
+    assert proc.returncode == (0 if presses == 1 else 130), (proc.returncode, err)
+    for bad in ("Aborted", "terminate called", "Traceback", "Fatal Python error", "FATAL"):
+        assert bad not in err, err

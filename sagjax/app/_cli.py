@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import ipaddress
+import os
 import secrets
 import socket
 import sys
@@ -102,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         import uvicorn
 
-        from ._server import create_app
+        from ._server import create_app, finish_warm_up
     except ImportError as e:
         print(
             f"sagjax app: error: the app needs FastAPI and uvicorn ({e}); install them with "
@@ -149,4 +150,24 @@ def run(args: argparse.Namespace) -> int:
         server.run(sockets=[sock])
     except KeyboardInterrupt:
         pass
+    _finish_warm_up(app.state.sagjax, finish_warm_up)
     return 0
+
+
+def _finish_warm_up(state, finish) -> None:
+    """Wait for a start-up compilation still under way: the interpreter must
+    not exit while XLA compiles in the warm-up thread (it aborts: "terminate
+    called ..."). A second Ctrl-C quits at once, without Python's teardown."""
+    if finish(state, timeout=0.5):
+        return
+    print(
+        "sagjax app: stopping once the compilation under way finishes (Ctrl-C again quits at once)",
+        file=sys.stderr,
+        flush=True,
+    )
+    try:
+        finish(state)
+    except KeyboardInterrupt:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)  # skips the interpreter teardown that XLA's thread would abort

@@ -35,7 +35,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from . import _paths as P
 
-__all__ = ["create_app", "AppState", "MAX_UPLOAD_BYTES", "PREVIEW_MAX_PX"]
+__all__ = ["create_app", "finish_warm_up", "AppState", "MAX_UPLOAD_BYTES", "PREVIEW_MAX_PX"]
 
 log = logging.getLogger("sagjax.app")
 
@@ -80,6 +80,13 @@ class AppState:
         self.token = token
         self.measure_lock = threading.Lock()
         self.warm = threading.Event()
+        # Set at shutdown: the warm-up compiles no further photo size. The
+        # compilation under way cannot be interrupted, and the process must
+        # not exit while it runs (XLA aborts the interpreter: "terminate
+        # called ..."), so whoever ends the process joins `warm_thread`
+        # first (`finish_warm_up`).
+        self.stopping = threading.Event()
+        self.warm_thread: threading.Thread | None = None
         self.warm_info: dict[str, Any] = {"sizes": [], "seconds": None, "note": "starting"}
         self._photos: collections.OrderedDict[tuple, np.ndarray] = collections.OrderedDict()
         self._photos_lock = threading.Lock()
@@ -225,13 +232,15 @@ def create_app(
         @contextlib.asynccontextmanager
         async def lifespan(app):
             if warm_up:
-                threading.Thread(
+                state.warm_thread = threading.Thread(
                     target=_warm_up, args=(state,), name="sagjax-warm-up", daemon=True
-                ).start()
+                )
+                state.warm_thread.start()
             else:
                 state.warm_info["note"] = "warm-up off"
                 state.warm.set()
             yield
+            state.stopping.set()
 
         return lifespan
 
@@ -684,6 +693,17 @@ def _calibrate(root: Path, body: Any) -> dict:
 # ----------------------------------------------------------------------------- warm-up
 
 
+def finish_warm_up(state: AppState, timeout: float | None = None) -> bool:
+    """Stop the warm-up after the compilation under way and wait for it (at
+    most `timeout` s). True when no warm-up thread runs any more: the process
+    may then exit without XLA aborting it."""
+    state.stopping.set()
+    t = state.warm_thread
+    if t is not None:
+        t.join(timeout)
+    return t is None or not t.is_alive()
+
+
 def _warm_up(state: AppState) -> None:
     """Compile the estimator (refine, linear uncertainty) for the most common
     photo sizes in FOLDER, so that the first Measure answers warm: on a
@@ -698,6 +718,9 @@ def _warm_up(state: AppState) -> None:
         state.warm_info["note"] = "compiling"
         by_size = _records_by_size(state.root, listing)
         for size, _ in sizes:
+            if state.stopping.is_set():  # shutting down: compile no more sizes
+                state.warm_info["note"] = "stopped"
+                return
             rec, image = by_size.get(size) or _demo_at(size)
             with state.measure_lock:
                 from .. import measure
