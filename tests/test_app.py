@@ -267,6 +267,59 @@ def test_api_upload_checks_type_and_size(server, app_folder):
     assert not list(app_folder.glob("big*")) and not list(app_folder.glob("notes.jpg"))
 
 
+def _stream_upload(url: str, name: str, body: bytes, *, length: int | None) -> tuple[int, dict]:
+    """PUT `body` in 16 KiB chunks: chunked transfer encoding (no
+    Content-Length) when `length` is None, else under a stated Content-Length."""
+    import http.client
+    from urllib.parse import urlsplit
+
+    u = urlsplit(url)
+    conn = http.client.HTTPConnection(u.hostname, u.port, timeout=60)
+    chunks = [body[i : i + 16384] for i in range(0, len(body), 16384)]
+    try:
+        if length is None:
+            conn.request("PUT", f"/api/upload?name={name}", body=iter(chunks), encode_chunked=True)
+        else:
+            conn.request(
+                "PUT", f"/api/upload?name={name}", body=body[:length],
+                headers={"Content-Length": str(length)},
+            )  # fmt: skip
+        r = conn.getresponse()
+        return r.status, json.loads(r.read())
+    finally:
+        conn.close()
+
+
+def test_api_upload_over_the_limit_while_streaming(tmp_path):
+    """No Content-Length to refuse up front (chunked transfer encoding): the
+    upload is counted as it streams and refused with 413 once past the limit;
+    nothing of it is left in FOLDER. (A small limit keeps the whole body in
+    the socket buffers, so the early answer cannot race the sending.)"""
+    import cv2
+    import numpy as np
+
+    limit = 64 * 1024
+    rng = np.random.default_rng(0)
+    noise = rng.integers(0, 256, (300, 300), dtype=np.uint8)  # noise: a PNG over the limit
+    big = cv2.imencode(".png", noise)[1].tobytes()
+    small = cv2.imencode(".png", noise[:40, :40])[1].tobytes()
+    assert len(big) > limit > len(small)
+    with serve(create_app(tmp_path, warm_up=False, max_upload_bytes=limit)) as url:
+        status, body = _stream_upload(url, "big.png", big, length=None)
+        assert status == 413 and "limit" in body["error"], body
+        assert list(tmp_path.iterdir()) == []  # no partial file, no temporary file
+        # The same route takes a streamed photo under the limit.
+        status, body = _stream_upload(url, "small.png", small, length=None)
+        assert status == 200 and body == {"path": "small.png", "bytes": len(small)}, body
+        assert (tmp_path / "small.png").read_bytes() == small
+        # A Content-Length that understates the body: HTTP ends the body at the
+        # stated length, so the app sees only that much (here a truncated PNG,
+        # refused as unreadable) and stores nothing.
+        status, body = _stream_upload(url, "short.png", big, length=1000)
+        assert status == 415, body
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["small.png"]
+
+
 def test_api_measure_answers_what_the_cli_prints(warm, server, app_folder):
     rec = json.loads((app_folder / "record.json").read_text())
     status, d = request(f"{server}/api/measure", rec)
