@@ -208,7 +208,7 @@ def _cmd_measure(args) -> int:
         # A record with several conductors is measured photo-wise (one decode,
         # one overlay); a single one as the app and the API measure it.
         recs = _try_load_records(path)
-        if isinstance(recs, list) and len(recs) > 1:
+        if isinstance(recs, list) and (len(recs) > 1 or recs[0].conductor_name is not None):
             failed |= _measure_photo_path(path, recs, args)
             continue
         if isinstance(recs, Exception):  # unreadable: say why, as for any record
@@ -249,46 +249,89 @@ def _try_load_records(path):
         return e
 
 
-def _measure_photo_path(path: str, recs, args) -> bool:
-    """Measure every conductor of a multi-conductor record: one line (or JSON
-    object) per conductor, one overlay with every curve. Returns True if any
-    conductor is not "ok"."""
+def measure_photo_to_dicts(
+    record,
+    label: str,
+    *,
+    method: str = "refine",
+    model: str | None = None,
+    uncertainty: str = "linear",
+    plot: str | os.PathLike | None = None,
+    base_dir: str | os.PathLike = ".",
+    progress: bool = False,
+) -> list[dict]:
+    """Every conductor of a multi-conductor record: one JSON object per
+    conductor, exactly as `sagjax measure --json` prints them (the app's
+    `POST /api/measure` answers the same list). One decode of the photo
+    (`sagjax.measure_photo`), the same-wire flag, and with `plot` one overlay
+    with every curve (`sagjax.plot.overlay_photo`). Never raises: a record or
+    photo that cannot be measured gives a list of one `error` object.
+
+    **Arguments:** `record`: a record file's path, a record dict (paths
+    relative to `base_dir`) or the list of `Record`s `load_records` gave;
+    `label`: how the record is named in messages and in `"record"`; the
+    others as `measure_to_dict`.
+    """
     from . import _result as R
     from ._imageio import ImageError
     from ._measure import MeasureError
     from ._photo import measure_photo
-    from ._record import RecordError
+    from ._record import RecordError, load_records, records_from_dict
 
-    label = str(Path(path))
+    recs = None
     try:
+        if isinstance(record, dict):
+            recs = records_from_dict(record, base_dir=base_dir, source=label)
+        elif isinstance(record, list):
+            recs = record
+        else:
+            recs = load_records(record)
         ms = measure_photo(
-            recs,
-            method=args.method,
-            model=args.model,
-            uncertainty=args.uncertainty,
-            progress=sys.stderr.isatty() and not args.json,
+            recs, method=method, model=model, uncertainty=uncertainty, progress=progress
         )
         dicts = [m.to_dict() for m in ms]
-        if args.plot:
-            inputs = {Path(path).resolve()}
+        if plot:
+            # Never over the record file or its photo.
+            inputs: set[Path] = set()
+            if isinstance(record, list) and recs[0].source is not None:
+                inputs.add(Path(recs[0].source).resolve())
+            elif not isinstance(record, dict | list):
+                inputs.add(Path(record).resolve())
             if recs[0].image_path is not None:
                 inputs.add(recs[0].image_path.resolve())
-            out = _output_path(
-                _plot_path(args.plot, str(path), len(args.records)), "--plot", inputs
-            )
-            from . import plot
+            out = _output_path(plot, "--plot", inputs)
+            from . import plot as P
 
-            plot.overlay_photo(ms, recs[0], out)
+            P.overlay_photo(ms, recs[0], out)
             for d in dicts:
                 d["plot"] = str(out)
     except (RecordError, ImageError, MeasureError, ValueError, OSError) as e:
-        dicts = [_error_dict(R, str(e), args.method, args.model, label, recs[0], None, e)]
+        rec = recs[0] if recs else None
+        dicts = [_error_dict(R, str(e), method, model, label, rec, None, e)]
     except Exception as e:  # one bad record must not end the others
         msg = (
             f"internal error ({type(e).__name__}: {e}); this is a bug in sagjax, please "
             "report it with this record"
         )
-        dicts = [_error_dict(R, msg, args.method, args.model, label, recs[0], None, e)]
+        rec = recs[0] if recs else None
+        dicts = [_error_dict(R, msg, method, model, label, rec, None, e)]
+    return dicts
+
+
+def _measure_photo_path(path: str, recs, args) -> bool:
+    """Print every conductor of a multi-conductor record: one line (or JSON
+    object) per conductor, one overlay with every curve. Returns True if any
+    conductor is not "ok"."""
+    label = str(Path(path))
+    dicts = measure_photo_to_dicts(
+        recs,
+        label,
+        method=args.method,
+        model=args.model,
+        uncertainty=args.uncertainty,
+        plot=_plot_path(args.plot, str(path), len(args.records)) if args.plot else None,
+        progress=sys.stderr.isatty() and not args.json,
+    )
     failed = False
     for d in dicts:
         failed |= d["status"] != "ok"
