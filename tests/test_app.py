@@ -394,6 +394,108 @@ def test_cli_app_errors_are_one_line(tmp_path, capsys):
     assert "--port" in err and "Traceback" not in err
 
 
+# ----------------------------------------------------------------------------- several conductors
+
+
+@pytest.fixture(scope="module")
+def three_folder(tmp_path_factory) -> Path:
+    """A crew's folder with the three-phase photo of tests/scenes.py (700 x 525,
+    phases A, B, C stacked), its camera file and the multi-conductor record
+    three.json (camera 1.5 m above level ground, ACSR Hawk)."""
+    import cv2
+    import numpy as np
+    from scenes import CAMERA_HEIGHT_M, three_phase
+
+    gray, rec, _ = three_phase()
+    folder = tmp_path_factory.mktemp("three")
+    cv2.imwrite(str(folder / "three_phase.png"), np.clip(gray, 0, 255).astype(np.uint8))
+    (folder / "camera.json").write_text(json.dumps(rec["camera"]))
+    rec = dict(
+        rec,
+        camera="camera.json",
+        ground={"camera_height_m": CAMERA_HEIGHT_M},
+        conductor={"name": "ACSR Hawk"},
+    )
+    (folder / "three.json").write_text(json.dumps(rec, indent=1))
+    return folder
+
+
+@pytest.fixture(scope="module")
+def three_server(three_folder):
+    """A second app, on the three-phase folder; it warms up for 700 x 525."""
+    app = create_app(three_folder, warm_up=True)
+    with serve(app) as url:
+        _wait_warm(url)
+        yield url
+
+
+def cli_json_lines(record_path: Path) -> list[dict]:
+    """`sagjax measure RECORD --json`: one object per line (per conductor)."""
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        cli.main(["measure", str(record_path), "--json", "--no-cache"])
+    return [json.loads(line) for line in out.getvalue().splitlines()]
+
+
+def test_api_measure_every_conductor_of_a_photo(three_server, three_folder, monkeypatch):
+    from sagjax import _measure
+
+    rec = json.loads((three_folder / "three.json").read_text())
+    calls = []
+    real = _measure.read_gray
+    monkeypatch.setattr(_measure, "read_gray", lambda *a, **k: calls.append(a) or real(*a, **k))
+    status, ds = request(f"{three_server}/api/measure", rec)
+    assert status == 200 and isinstance(ds, list), ds
+    assert len(calls) == 1  # one decode of the photo for the three conductors
+    assert [d["conductor"] for d in ds] == ["A", "B", "C"]
+    assert [d["status"] for d in ds] == ["ok", "ok", "ok"], [d["message"] for d in ds]
+    assert all(d["clearance_m"] and d["horizontal_tension_n"] for d in ds)
+    cli_ds = cli_json_lines(three_folder / "three.json")
+    assert [comparable(d) for d in ds] == [comparable(d) for d in cli_ds]
+
+    # Two conductors claiming one wire: both flagged, as the CLI flags them.
+    dup = json.loads(json.dumps(rec))
+    dup["conductors"][2] = dict(dup["conductors"][1], name="B again")
+    status, ds = request(f"{three_server}/api/measure", dict(dup, uncertainty="none"))
+    assert status == 200 and [d["status"] for d in ds] == ["ok", "ambiguous", "ambiguous"], ds
+    assert all(d["diagnostics"]["choice_reason"] == "same_wire" for d in ds[1:])
+    assert "'B again'" in ds[1]["message"]
+
+    # A "conductors" list of one: still one result per conductor, named.
+    one = dict(rec, conductors=rec["conductors"][:1], uncertainty="none")
+    status, ds = request(f"{three_server}/api/measure", one)
+    assert status == 200 and [(d["conductor"], d["status"]) for d in ds] == [("A", "ok")], ds
+
+    # A bad entry: one error object naming it (the CLI's message), no traceback.
+    bad = json.loads(json.dumps(rec))
+    bad["conductors"][1]["ranges_m"] = [44.0, 44000.0]
+    status, ds = request(f"{three_server}/api/measure", bad)
+    assert status == 200 and len(ds) == 1 and ds[0]["status"] == "error", ds
+    assert ds[0]["message"].startswith("conductors[2] ('B'): 'ranges_m[2]' = 44000 m"), ds
+
+
+def test_api_save_and_list_a_multi_conductor_record(three_server, three_folder):
+    rec = json.loads((three_folder / "three.json").read_text())
+    body = {"record": dict(rec, uncertainty="none"), "path": "api.record.json"}
+    status, r = request(f"{three_server}/api/save", body)
+    assert status == 200, r
+    assert [d["conductor"] for d in r["result"]] == ["A", "B", "C"]
+    assert r["plot"] == "api.overlay.png" and (three_folder / "api.overlay.png").is_file()
+    saved = json.loads((three_folder / "api.record.json").read_text())
+    assert saved["conductors"] == rec["conductors"] and "ends_px" not in saved
+    result = json.loads((three_folder / "api.result.json").read_text())
+    assert [d["status"] for d in result] == ["ok", "ok", "ok"]
+    status, f = request(f"{three_server}/api/files")
+    entry = next(e for e in f["records"] if e["path"] == "api.record.json")
+    assert entry["status"] == "ok"
+    assert [(c["conductor"], c["status"]) for c in entry["conductors"]] == [
+        ("A", "ok"), ("B", "ok"), ("C", "ok")
+    ]  # fmt: skip
+    assert any(e["path"] == "three.json" for e in f["records"])  # listed though it has no ends_px
+    for name in ("api.record.json", "api.result.json", "api.overlay.png"):
+        (three_folder / name).unlink()
+
+
 # ----------------------------------------------------------------------------- browser
 
 
@@ -683,3 +785,142 @@ def test_ctrl_c_during_the_warm_up_exits_cleanly(tmp_path, presses):
     assert proc.returncode == (0 if presses == 1 else 130), (proc.returncode, err)
     for bad in ("Aborted", "terminate called", "Traceback", "Fatal Python error", "FATAL"):
         assert bad not in err, err
+
+
+@pytest.fixture
+def three_page(browser, three_server):
+    pg = browser.new_page(viewport={"width": 1400, "height": 900})
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.goto(three_server + "/")
+    pg.wait_for_selector("body[data-loaded='1'][data-warm='1']", timeout=60_000)
+    yield pg
+    pg.close()
+    assert not errors, errors
+
+
+def test_browser_every_conductor_of_a_photo(three_page, three_folder):
+    """Three phases on one photo: add the conductors, name them, click each
+    one's ends (remove and drag a marker on the way), enter each one's
+    ranges, measure: one result block per conductor, with the CLI's sag,
+    clearance and tension on the saved record; reopen restores every click."""
+    pg = three_page
+    rec = json.loads((three_folder / "three.json").read_text())
+    entries = rec["conductors"]
+    pg.click("#photos li[data-path='three_phase.png']")
+    pg.wait_for_function("window.sagjax.state.preview !== null")
+    for k, e in enumerate(entries):
+        if k:
+            pg.click("#add-conductor")
+        pg.fill(f"#conductors .cond[data-index='{k}'] input.name", e["name"])
+        for x, y in e["ends_px"]:
+            click_photo_point(pg, x, y)
+        pg.fill("#r1", str(e["ranges_m"][0]))
+        pg.fill("#r2", str(e["ranges_m"][1]))
+    scale = float(pg.get_attribute("#view", "data-scale"))
+    state = pg.evaluate("window.sagjax.state.conductors")
+    assert [c["name"] for c in state] == ["A", "B", "C"]
+    for c, e in zip(state, entries, strict=True):
+        for got, want in zip(c["ends"], e["ends_px"], strict=True):
+            assert abs(got[0] - want[0]) < 1 / scale and abs(got[1] - want[1]) < 1 / scale
+        assert [float(r) for r in c["r"]] == e["ranges_m"]
+
+    # Right-click B's end 1: removed (B is selected); a click places it again.
+    b1 = state[1]["ends"][0]
+    c = pg.evaluate(f"window.sagjax.imageToClient({b1[0]}, {b1[1]})")
+    pg.mouse.click(c["x"], c["y"], button="right")
+    assert pg.evaluate("window.sagjax.state.active") == 1
+    assert pg.evaluate("window.sagjax.state.conductors[1].ends[0]") is None
+    pg.click("#measure")
+    assert "click both attachment points of B" in pg.inner_text("#error")
+    click_photo_point(pg, *entries[1]["ends_px"][0])
+    # Drag A's end 2 away by 4 photo px and back: A is selected, B's and C's
+    # markers stay where they were.
+    a2 = pg.evaluate("window.sagjax.state.conductors[0].ends[1]")
+    c = pg.evaluate(f"window.sagjax.imageToClient({a2[0]}, {a2[1]})")
+    pg.mouse.move(c["x"], c["y"])
+    pg.mouse.down()
+    pg.mouse.move(c["x"] + 4 * scale, c["y"], steps=3)
+    moved = pg.evaluate("window.sagjax.state.conductors[0].ends[1]")
+    assert pg.evaluate("window.sagjax.state.active") == 0
+    assert moved[0] == pytest.approx(a2[0] + 4, abs=1 / scale + 1e-6)
+    pg.mouse.move(c["x"], c["y"], steps=3)
+    pg.mouse.up()
+    state = pg.evaluate("window.sagjax.state.conductors")
+    assert state[0]["ends"][1] == pytest.approx(a2, abs=1 / scale + 1e-6)
+    ends = [c["ends"] for c in state]
+
+    pg.fill("#roll", str(rec["roll_deg"]))
+    pg.fill("#pitch", str(rec["pitch_deg"]))
+    pg.fill("#camera-height", str(rec["ground"]["camera_height_m"]))
+    pg.fill("#conductor-type", rec["conductor"]["name"])
+    pg.select_option("#camera", "camera.json")
+    pg.click("#measure")
+    wait_for_answer(pg)
+    assert pg.inner_text("#status") == "3 conductors, 3 ok", pg.inner_text("#error")
+    blocks = pg.locator("#conductor-results .cond-result")
+    assert blocks.count() == 3
+    page_json = json.loads(pg.text_content("#result-json"))
+    shown = {}
+    for e in entries:
+        b = pg.locator(f"#conductor-results .cond-result[data-conductor='{e['name']}']")
+        assert b.locator(".status").inner_text() == "ok"
+        shown[e["name"]] = (
+            float(b.locator(".sag").get_attribute("data-sag-m")),
+            b.locator(".sag").inner_text(),
+            b.locator(".eng").inner_text().splitlines(),
+        )
+        assert "clearance" in shown[e["name"]][2][0] and "tension" in shown[e["name"]][2][1]
+    pg.locator("#conductor-results").scroll_into_view_if_needed()  # the blocks, for the picture
+    screenshot(pg, "app-conductors.png")
+
+    # Save: the README's multi-conductor record, the result list, one overlay.
+    pg.click("#save")
+    pg.wait_for_function("document.getElementById('saved').textContent.startsWith('saved')")
+    saved = three_folder / "three_phase.record.json"
+    assert (three_folder / "three_phase.overlay.png").is_file()
+    file_rec = json.loads(saved.read_text())
+    assert "ends_px" not in file_rec and "ranges_m" not in file_rec
+    assert [e["name"] for e in file_rec["conductors"]] == ["A", "B", "C"]
+    assert [e["ends_px"] for e in file_rec["conductors"]] == ends
+    assert [e["ranges_m"] for e in file_rec["conductors"]] == [e["ranges_m"] for e in entries]
+    assert file_rec["ground"] == {"camera_height_m": rec["ground"]["camera_height_m"]}
+    assert file_rec["conductor"] == {"name": "ACSR Hawk"}
+
+    # The CLI on the saved record: each sag the page showed, and its lines.
+    cli_ds = cli_json_lines(saved)
+    assert [d["conductor"] for d in cli_ds] == ["A", "B", "C"]
+    assert [comparable(d) for d in page_json] == [comparable(d) for d in cli_ds]
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        cli.main(["measure", str(saved), "--no-cache"])
+    lines = out.getvalue().splitlines()
+    for d, line in zip(cli_ds, lines, strict=True):
+        sag_m, sag_text, eng = shown[d["conductor"]]
+        assert sag_m == d["sag_m"]
+        assert line.startswith(f"{saved} [{d['conductor']}]: {sag_text}"), (line, sag_text)
+        assert line.endswith("; " + "; ".join(eng)), (line, eng)
+
+    # Reopen in a fresh page: the folder view lists each conductor's status,
+    # and the record restores every conductor's clicks and inputs.
+    pg.goto(pg.url)
+    pg.wait_for_selector("body[data-loaded='1']")
+    item = pg.locator("#records li[data-path='three_phase.record.json']")
+    for name in "ABC":
+        assert (
+            item.locator(f".badge[data-conductor='{name}']").inner_text().startswith(f"{name} ok ")
+        )
+    item.click()
+    pg.wait_for_selector("body[data-record='three_phase.record.json']")
+    state = pg.evaluate("window.sagjax.state.conductors")
+    assert [c["name"] for c in state] == ["A", "B", "C"]
+    assert [c["ends"] for c in state] == ends
+    for k, e in enumerate(entries):
+        pg.click(f"#conductors .cond[data-index='{k}'] .swatch")
+        assert [float(pg.input_value("#r1")), float(pg.input_value("#r2"))] == e["ranges_m"]
+        assert float(pg.input_value("#x1")) == pytest.approx(ends[k][0][0], abs=0.005)
+    assert float(pg.input_value("#camera-height")) == rec["ground"]["camera_height_m"]
+    assert pg.input_value("#conductor-type") == "ACSR Hawk"
+    for name, (_, sag_text, _) in shown.items():
+        b = pg.locator(f"#conductor-results .cond-result[data-conductor='{name}']")
+        assert b.locator(".sag").inner_text() == sag_text  # the saved results, shown again

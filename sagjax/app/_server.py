@@ -166,7 +166,13 @@ def _displayed_size(path: Path) -> tuple[int, int] | None:
 
 
 def _is_record(d: Any) -> bool:
-    return isinstance(d, dict) and "ends_px" in d and "image" in d
+    return isinstance(d, dict) and "image" in d and ("ends_px" in d or "conductors" in d)
+
+
+def _is_multi(rec: dict) -> bool:
+    """A record listing several conductors of its photo ("conductors"): measured
+    photo-wise, answered with one result per conductor."""
+    return "conductors" in rec
 
 
 def _is_camera(d: Any) -> bool:
@@ -221,6 +227,8 @@ def create_app(
     - `warm_up`: compile the estimator at start-up (in a background thread)
       for the photo sizes in FOLDER, so that the first Measure is fast.
     """
+    from .._engineering import CONDUCTORS
+
     root = Path(folder).resolve()
     if not root.is_dir():
         raise FileNotFoundError(f"folder '{folder}' does not exist or is not a folder")
@@ -318,6 +326,7 @@ def create_app(
             "warm": state.warm.is_set(),
             "warm_up": state.warm_info,
             "uptime_s": time.time() - state.started,
+            "conductor_types": list(CONDUCTORS),  # the built-in table, for the page's choice
         }
 
     @app.get("/api/files")
@@ -487,6 +496,13 @@ def _record_entry(root: Path, real: Path, d: dict) -> dict[str, Any]:
     if res.is_file():
         try:
             r = _read_json(res)
+            if isinstance(r, list):  # one result per conductor
+                entry["conductors"] = [
+                    {k: c.get(k) for k in ("conductor", "status", "sag_m", "message")} for c in r
+                ]
+                bad = [c["status"] for c in entry["conductors"] if c["status"] != "ok"]
+                entry["status"] = bad[0] if bad else "ok"
+                return entry
             entry.update(
                 status=r.get("status"),
                 sag_m=r.get("sag_m"),
@@ -555,6 +571,12 @@ def _measure(state: AppState, body: Any, plot: Path | None, label: str | None = 
     _check_record_paths(state.root, rec)
     label = label or (rec["image"] if isinstance(rec.get("image"), str) else "record")
     with state.measure_lock:
+        if _is_multi(rec):
+            from ..cli import measure_photo_to_dicts
+
+            return measure_photo_to_dicts(
+                rec, label, uncertainty=uncertainty, plot=plot, base_dir=state.root
+            )
         return measure_to_dict(rec, label, uncertainty=uncertainty, plot=plot, base_dir=state.root)
 
 
@@ -603,20 +625,29 @@ def _save(state: AppState, body: dict) -> dict:
             p.unlink(missing_ok=True)  # stale companions of an earlier save (asked above)
     # Measured from the file just written, exactly as `sagjax measure --json
     # --plot` would measure it.
-    from ..cli import measure_to_dict
+    from ..cli import measure_photo_to_dicts, measure_to_dict
 
     with state.measure_lock:
-        d = measure_to_dict(rec_path, str(rec_path), uncertainty=uncertainty, plot=outs["plot"])
-    d["record"] = P.relative(root, rec_path)
-    for key in ("plot", "plot_profile", "plot_budget", "plot_posterior", "plot_corner"):
-        if key in d:  # the page names files FOLDER-relative
-            d[key] = P.relative(root, Path(d[key]).resolve())
-    _write_text(outs["result"], json.dumps(d, indent=1) + "\n")
+        if _is_multi(rec_in):  # a list: one object per conductor, one overlay
+            result = measure_photo_to_dicts(
+                rec_path, str(rec_path), uncertainty=uncertainty, plot=outs["plot"]
+            )
+        else:
+            result = measure_to_dict(
+                rec_path, str(rec_path), uncertainty=uncertainty, plot=outs["plot"]
+            )
+    for d in result if isinstance(result, list) else [result]:
+        d["record"] = P.relative(root, rec_path)
+        for key in ("plot", "plot_profile", "plot_budget", "plot_posterior", "plot_corner"):
+            if key in d:  # the page names files FOLDER-relative
+                d[key] = P.relative(root, Path(d[key]).resolve())
+    _write_text(outs["result"], json.dumps(result, indent=1) + "\n")
+    first = result[0] if isinstance(result, list) else result
     return {
         "path": P.relative(root, rec_path),
         "result_path": P.relative(root, outs["result"]),
-        "plot": d.get("plot"),
-        "result": d,
+        "plot": first.get("plot"),
+        "result": result,
     }
 
 
@@ -744,7 +775,7 @@ def _warm_up(state: AppState) -> None:
 
 
 def _records_by_size(root: Path, listing: dict) -> dict[tuple, tuple]:
-    from .._record import RecordError, load_record
+    from .._record import RecordError, load_records
 
     sizes = {p["path"]: tuple(p["size"]) for p in listing["photos"] if p.get("size")}
     out: dict[tuple, tuple] = {}
@@ -752,7 +783,7 @@ def _records_by_size(root: Path, listing: dict) -> dict[tuple, tuple]:
         size = sizes.get(r.get("image"))
         if size and size not in out:
             try:
-                out[size] = (load_record(root / r["path"]), None)
+                out[size] = (load_records(root / r["path"])[0], None)
             except (RecordError, ValueError, OSError):
                 continue
     return out

@@ -1,4 +1,10 @@
-// sagjax app: pick a photo, click the two attachment points, measure, save.
+// sagjax app: pick a photo, click the two attachment points of each
+// conductor, measure, save.
+//
+// Conductors: one, unnamed, is the README's plain record (top-level ends_px
+// and ranges_m); several (or one with a name) are saved in its
+// multi-conductor format ("conductors": [{name, ends_px, ranges_m}, ...]),
+// and the API answers those with a list, one result per conductor.
 //
 // Pixel convention (OpenCV, as the records): x = column, y = row, (0, 0) is
 // the centre of the top-left pixel, so a W-wide photo spans x in [-0.5, W-0.5].
@@ -18,13 +24,35 @@ const S = {
   preview: null, pscale: 1, // preview bitmap and its px per photo px
   crop: null, // {bitmap, x0, y0, w, h}: full-resolution pixels of the visible part
   view: { s: 1, ox: 0, oy: 0 },
-  ends: [null, null],
+  // Each conductor: its name, both clicked ends, both ranges (as typed) and the
+  // opened record's other fields of its entry (kept, e.g. its own click_sigma_px).
+  conductors: [newConductor("")],
+  active: 0, // the conductor that clicks and the end / range inputs edit
   base: {}, // the opened record's fields (unknown ones too: their warnings must show)
   recordPath: null,
   result: null, resultStale: false,
   drag: null,
   measuring: false,
 };
+
+function newConductor(name) { return { name, ends: [null, null], r: ["", ""], extra: {} }; }
+
+// The active conductor's ends (tests and the single-conductor code read S.ends).
+Object.defineProperty(S, "ends", {
+  get() { return S.conductors[S.active].ends; },
+  set(v) { S.conductors[S.active].ends = v; },
+});
+
+// Several conductors, or one with a name: the multi-conductor record format.
+const isMulti = () => S.conductors.length > 1 || S.conductors[0].name !== "";
+// Colours as in the saved overlay (sagjax.plot.overlay_photo); one conductor
+// keeps the yellow markers.
+const COLOURS = ["#ff3b30", "#0a84ff", "#30d158", "#ff9f0a", "#bf5af2", "#64d2ff"];
+const markerColour = (i) => (isMulti() ? COLOURS[i % COLOURS.length] : "#ffd60a");
+const conductorLabel = (c, i) => c.name || `conductor ${i + 1}`;
+// The answer as a list: one result per conductor (a plain record's one result).
+const resultList = () => (Array.isArray(S.result) ? S.result : S.result ? [S.result] : []);
+const activeResult = () => resultList()[Array.isArray(S.result) ? S.active : 0] || null;
 
 // ------------------------------------------------------------------ API
 
@@ -114,6 +142,7 @@ function drawScene(ctx, v, w, h, crop) {
 }
 
 function drawResult(ctx, v) {
+  if (Array.isArray(S.result)) { S.result.forEach((d, i) => drawConductorResult(ctx, v, d, i)); return; }
   const d = S.result;
   if (!d || !d.curve_px || d.curve_px.length < 2) return;
   ctx.save();
@@ -146,22 +175,44 @@ function drawResult(ctx, v) {
   ctx.restore();
 }
 
+// One conductor's fitted curve in its colour: solid when ok, dashed when
+// refused; its name at mid-span (several conductors on one photo).
+function drawConductorResult(ctx, v, d, i) {
+  if (!d || !d.curve_px || d.curve_px.length < 2) return;
+  ctx.save();
+  ctx.globalAlpha = S.resultStale ? 0.35 : 1;
+  const pts = d.curve_px.map(([x, y]) => photoToCanvas(x, y, v));
+  ctx.strokeStyle = COLOURS[i % COLOURS.length];
+  ctx.lineWidth = i === S.active ? 2.2 : 1.6;
+  ctx.setLineDash(d.status === "ok" ? [] : [6, 4]);
+  polyline(ctx, pts);
+  ctx.setLineDash([]);
+  const [mx, my] = pts[Math.floor(pts.length / 2)];
+  ctx.fillStyle = ctx.strokeStyle; ctx.font = "bold 12px system-ui";
+  ctx.fillText(`${d.conductor || i + 1}: ${d.status === "ok" ? d.sag_m.toFixed(3) + " m" : d.status}`, mx + 6, my - 6);
+  ctx.restore();
+}
+
 function polyline(ctx, pts) {
   ctx.beginPath();
   pts.forEach(([x, y], i) => (i ? ctx.lineTo(x, y) : ctx.moveTo(x, y)));
   ctx.stroke();
 }
 
+// Every conductor's clicked ends, each conductor in its own colour, labelled
+// with its name and the end's number (the selected conductor drawn bolder).
 function drawEnds(ctx, v) {
-  S.ends.forEach((e, i) => {
+  S.conductors.forEach((c, k) => c.ends.forEach((e, i) => {
     if (!e) return;
     const [x, y] = photoToCanvas(e[0], e[1], v);
-    ctx.strokeStyle = "#ffd60a"; ctx.lineWidth = 1.5;
+    const colour = markerColour(k);
+    ctx.strokeStyle = colour; ctx.lineWidth = k === S.active ? 2.2 : 1.3;
     ctx.beginPath(); ctx.arc(x, y, 7, 0, 2 * Math.PI); ctx.stroke();
     ctx.beginPath(); ctx.moveTo(x - 12, y); ctx.lineTo(x - 3, y); ctx.moveTo(x + 3, y); ctx.lineTo(x + 12, y);
     ctx.moveTo(x, y - 12); ctx.lineTo(x, y - 3); ctx.moveTo(x, y + 3); ctx.lineTo(x, y + 12); ctx.stroke();
-    ctx.fillStyle = "#ffd60a"; ctx.font = "bold 12px system-ui"; ctx.fillText(String(i + 1), x + 9, y - 9);
-  });
+    ctx.fillStyle = colour; ctx.font = "bold 12px system-ui";
+    ctx.fillText(isMulti() ? `${c.name || k + 1} ${i + 1}` : String(i + 1), x + 9, y - 9);
+  }));
 }
 
 function redraw() {
@@ -240,20 +291,23 @@ function canvasPoint(ev) {
   return [ev.clientX - r.left, ev.clientY - r.top];
 }
 
+// The marker nearest the canvas point, of any conductor: {k, i} or null.
 function nearestEnd(cx, cy, maxPx) {
-  let best = -1, bestD = maxPx;
-  S.ends.forEach((e, i) => {
+  let best = null, bestD = maxPx;
+  S.conductors.forEach((c, k) => c.ends.forEach((e, i) => {
     if (!e) return;
     const [x, y] = photoToCanvas(e[0], e[1]);
     const d = Math.hypot(x - cx, y - cy);
-    if (d <= bestD) { best = i; bestD = d; }
-  });
+    // ties go to the selected conductor (two conductors may share a pole top)
+    if (d < bestD || (d === bestD && k === S.active)) { best = { k, i }; bestD = d; }
+  }));
   return best;
 }
 
 function setEnd(i, xy) {
   S.ends[i] = [Math.min(S.W - 0.5, Math.max(-0.5, xy[0])), Math.min(S.H - 0.5, Math.max(-0.5, xy[1]))];
   endsToInputs();
+  renderConductors();
   markStale();
 }
 
@@ -269,8 +323,92 @@ function inputsToEnds() {
     const x = parseFloat($(`x${i + 1}`).value), y = parseFloat($(`y${i + 1}`).value);
     S.ends[i] = Number.isFinite(x) && Number.isFinite(y) ? [x, y] : null;
   });
+  renderConductors();
   markStale();
   redraw();
+}
+
+function inputsToRanges() {
+  S.conductors[S.active].r = [$("r1").value, $("r2").value];
+  markStale();
+}
+
+// ------------------------------------------------------------------ conductors
+
+// The conductor list: colour, name (editable), whether both ends are
+// clicked, and a remove button; a click selects the conductor to edit.
+function renderConductors() {
+  const rows = S.conductors.map((c, k) => {
+    const row = document.createElement("div");
+    row.className = "cond" + (k === S.active ? " active" : "");
+    row.dataset.index = String(k);
+    const sw = document.createElement("span");
+    sw.className = "swatch"; sw.style.background = markerColour(k);
+    const name = document.createElement("input");
+    name.className = "name"; name.value = c.name;
+    name.placeholder = S.conductors.length > 1 ? `conductor ${k + 1}` : "name (for several conductors)";
+    name.oninput = () => {
+      c.name = name.value.trim();
+      // naming the only conductor switches to the multi-conductor colours
+      $("conductors").querySelectorAll(".swatch").forEach((el, j) => { el.style.background = markerColour(j); });
+      $("active-name").textContent = activeNameText();
+      markStale(); redraw();
+    };
+    const n = c.ends.filter(Boolean).length;
+    const state = document.createElement("span");
+    state.className = "small"; state.textContent = n === 2 ? "2 ends" : `click end ${c.ends[0] ? 2 : 1}`;
+    const rm = document.createElement("button");
+    rm.className = "remove"; rm.textContent = "×"; rm.title = `remove ${conductorLabel(c, k)}`;
+    rm.onclick = (ev) => { ev.stopPropagation(); removeConductor(k); };
+    row.append(sw, name, state, rm);
+    row.onclick = (ev) => { if (ev.target !== name) selectConductor(k); };
+    name.onfocus = () => selectConductor(k, false);
+    return row;
+  });
+  $("conductors").replaceChildren(...rows);
+  $("active-name").textContent = activeNameText();
+}
+
+function activeNameText() {
+  return isMulti() ? `of ${conductorLabel(S.conductors[S.active], S.active)}` : "";
+}
+
+// Show conductor k's ends and ranges in the inputs (and its result's insets).
+function selectConductor(k, rerender = true) {
+  if (k === S.active && !rerender) return;
+  S.active = k;
+  endsToInputs();
+  const c = S.conductors[k];
+  $("r1").value = c.r[0]; $("r2").value = c.r[1];
+  if (rerender) renderConductors();
+  else for (const row of $("conductors").children) row.classList.toggle("active", row.dataset.index === String(k));
+  $("active-name").textContent = activeNameText();
+  highlightResult();
+  redraw();
+}
+
+function addConductor() {
+  // A first conductor without a name is named A, the next ones B, C, ...
+  const used = new Set(S.conductors.map((c) => c.name));
+  if (S.conductors.length === 1 && !S.conductors[0].name) { S.conductors[0].name = "A"; used.add("A"); }
+  let name = "";
+  for (let i = 0; i < 26 && !name; i++) { const n = String.fromCharCode(65 + i); if (!used.has(n)) name = n; }
+  S.conductors.push(newConductor(name));
+  clearResult();
+  selectConductor(S.conductors.length - 1);
+}
+
+function removeConductor(k) {
+  S.conductors.splice(k, 1);
+  if (!S.conductors.length) S.conductors.push(newConductor(""));
+  clearResult();
+  selectConductor(Math.min(S.active > k ? S.active - 1 : S.active, S.conductors.length - 1));
+}
+
+function resetConductors(list) {
+  S.conductors = list && list.length ? list : [newConductor("")];
+  S.active = 0;
+  selectConductor(0);
 }
 
 function markStale() {
@@ -285,9 +423,21 @@ function setupViewer() {
   c.addEventListener("pointerdown", (ev) => {
     if (!S.preview) return;
     c.setPointerCapture(ev.pointerId);
+    if (ev.button === 2) return; // right button: the context menu removes a marker
     const [cx, cy] = canvasPoint(ev);
-    const i = nearestEnd(cx, cy, 10);
-    S.drag = i >= 0 ? { kind: "end", i } : { kind: "pan", x: cx, y: cy, v: Object.assign({}, S.view), moved: false };
+    const hit = nearestEnd(cx, cy, 10);
+    if (hit && hit.k !== S.active) selectConductor(hit.k); // dragging a marker selects its conductor
+    S.drag = hit ? { kind: "end", i: hit.i } : { kind: "pan", x: cx, y: cy, v: Object.assign({}, S.view), moved: false };
+  });
+  c.addEventListener("contextmenu", (ev) => {
+    // Right-click on a marker removes that end (click again to place it anew).
+    const [cx, cy] = canvasPoint(ev);
+    const hit = S.preview && nearestEnd(cx, cy, 10);
+    if (!hit) return;
+    ev.preventDefault();
+    selectConductor(hit.k);
+    S.ends[hit.i] = null;
+    endsToInputs(); renderConductors(); markStale(); redraw();
   });
   c.addEventListener("pointermove", (ev) => {
     const [cx, cy] = canvasPoint(ev);
@@ -332,7 +482,8 @@ function setupViewer() {
     zoomAt(c.clientWidth / 2, c.clientHeight / 2, 1 / S.view.s);
   };
   for (const id of ["x1", "y1", "x2", "y2"]) $(id).addEventListener("change", inputsToEnds);
-  for (const id of ["r1", "r2", "range-sigma", "click-sigma", "roll", "pitch", "level-sigma", "camera", "uncertainty"]) {
+  for (const id of ["r1", "r2"]) $(id).addEventListener("input", inputsToRanges);
+  for (const id of ["range-sigma", "click-sigma", "roll", "pitch", "level-sigma", "camera", "uncertainty", "camera-height", "conductor-type"]) {
     $(id).addEventListener("change", markStale);
   }
 }
@@ -356,11 +507,19 @@ async function refreshFiles() {
   recs.replaceChildren(...f.records.map((r) => {
     const li = document.createElement("li");
     li.dataset.path = r.path;
-    const badge = document.createElement("span");
-    badge.className = `badge ${statusClass(r.status)}`;
-    badge.textContent = r.status + (r.status === "ok" && r.sag_m != null ? ` ${r.sag_m.toFixed(3)} m` : "");
-    li.append(document.createTextNode(r.path + " "), badge);
-    li.title = r.message || "";
+    li.append(document.createTextNode(r.path + " "));
+    // A multi-conductor record: one badge per conductor, named.
+    const items = r.conductors || [r];
+    for (const c of items) {
+      const badge = document.createElement("span");
+      badge.className = `badge ${statusClass(c.status)}`;
+      if (c.conductor != null) badge.dataset.conductor = c.conductor;
+      badge.textContent = (c.conductor != null ? `${c.conductor} ` : "") + c.status +
+        (c.status === "ok" && c.sag_m != null ? ` ${c.sag_m.toFixed(3)} m` : "");
+      badge.title = c.message || "";
+      li.append(badge);
+    }
+    li.title = r.conductors ? "" : r.message || "";
     li.className = r.path === S.recordPath ? "current" : "";
     li.onclick = () => openRecord(r.path).catch((e) => showError(e.message));
     return li;
@@ -388,7 +547,8 @@ function statusClass(s) {
 async function openPhoto(path, fresh) {
   showError("");
   if (fresh) {
-    S.base = {}; S.recordPath = null; S.ends = [null, null]; endsToInputs(); clearResult();
+    S.base = {}; S.recordPath = null; resetConductors(); clearResult();
+    $("camera-height").value = ""; $("conductor-type").value = "";
     $("record-path").value = ""; $("saved").textContent = "";
   }
   const { bitmap, headers } = await bitmapOf(`/api/photo?path=${encodeURIComponent(path)}`);
@@ -407,13 +567,15 @@ async function openRecord(path) {
   const rec = r.record;
   if (typeof rec.image !== "string") throw new Error(`record ${path} names no photo ('image')`);
   await openPhoto(rec.image, false);
-  S.base = rec; S.recordPath = r.path;
+  S.base = Object.assign({}, rec); S.recordPath = r.path;
+  delete S.base.conductors; // the page's conductors replace them (recordFromPage)
   $("record-path").value = r.path;
-  const e = Array.isArray(rec.ends_px) ? rec.ends_px : [];
-  S.ends = [0, 1].map((i) => (Array.isArray(e[i]) && e[i].length === 2 ? e[i].map(Number) : null));
-  endsToInputs();
-  const rg = Array.isArray(rec.ranges_m) ? rec.ranges_m : [];
-  $("r1").value = rg[0] ?? ""; $("r2").value = rg[1] ?? "";
+  const entries = Array.isArray(rec.conductors) ? rec.conductors : [rec];
+  resetConductors(entries.map((e, k) => conductorFromEntry(e, Array.isArray(rec.conductors) ? k : null)));
+  $("camera-height").value = rec.ground && rec.ground.camera_height_m != null ? rec.ground.camera_height_m : "";
+  $("camera-height").placeholder = rec.ground && rec.ground.point_px ? "the record's ground point" : "";
+  const ct = rec.conductor || {};
+  $("conductor-type").value = ct.name ?? ct.mass_kg_per_m ?? "";
   $("range-sigma").value = listText(rec.range_sigma_m, 0.05);
   $("click-sigma").value = rec.click_sigma_px ?? 2.0;
   $("roll").value = rec.roll_deg ?? 0; $("pitch").value = rec.pitch_deg ?? 0;
@@ -423,6 +585,21 @@ async function openRecord(path) {
   if (r.result) showResult(r.result, null); else clearResult();
   redraw();
   document.body.dataset.record = r.path; // opened: for tests and for the eye (the list)
+}
+
+// A conductor of the page from a record (k null) or one of its "conductors" entries.
+function conductorFromEntry(e, k) {
+  e = e && typeof e === "object" ? e : {};
+  const ends = Array.isArray(e.ends_px) ? e.ends_px : [];
+  const rg = Array.isArray(e.ranges_m) ? e.ranges_m : [];
+  const c = newConductor(k === null ? "" : String(e.name ?? `conductor ${k + 1}`));
+  c.ends = [0, 1].map((i) => (Array.isArray(ends[i]) && ends[i].length === 2 ? ends[i].map(Number) : null));
+  c.r = [0, 1].map((i) => (rg[i] ?? "") === "" ? "" : String(rg[i]));
+  if (k !== null) {
+    c.extra = Object.assign({}, e);
+    for (const key of ["name", "ends_px", "ranges_m"]) delete c.extra[key];
+  }
+  return c;
 }
 
 function listText(v, dflt) {
@@ -450,8 +627,18 @@ function recordFromPage() {
   const cam = $("camera").value;
   if (cam && cam !== "__inline__") rec.camera = cam;
   else if (cam !== "__inline__") delete rec.camera;
-  rec.ends_px = S.ends.map((e) => (e ? [e[0], e[1]] : null));
-  rec.ranges_m = [numberOrNull("r1"), numberOrNull("r2")];
+  inputsToRanges();
+  const ends = (c) => c.ends.map((e) => (e ? [e[0], e[1]] : null));
+  const ranges = (c) => c.r.map((t) => (String(t).trim() === "" ? null : Number(t)));
+  delete rec.conductors; delete rec.ends_px; delete rec.ranges_m;
+  if (isMulti()) {
+    rec.conductors = S.conductors.map((c, k) => Object.assign({}, c.extra,
+      { name: conductorLabel(c, k), ends_px: ends(c), ranges_m: ranges(c) }));
+  } else {
+    rec.ends_px = ends(S.conductors[0]);
+    rec.ranges_m = ranges(S.conductors[0]);
+  }
+  groundAndConductor(rec);
   rec.click_sigma_px = numberOrNull("click-sigma");
   rec.range_sigma_m = numberOrList("range-sigma");
   rec.roll_deg = numberOrNull("roll");
@@ -461,9 +648,32 @@ function recordFromPage() {
   return rec;
 }
 
+// "ground" and "conductor" from the optional inputs: the camera height above
+// level ground (a clicked ground point of the opened record is kept while
+// the input is empty), a built-in conductor's name or a mass in kg/m.
+function groundAndConductor(rec) {
+  const h = $("camera-height").value.trim();
+  const g = S.base.ground;
+  if (h !== "") {
+    rec.ground = Object.assign({}, g && g.camera_height_m != null ? g : {}, { camera_height_m: Number(h) });
+  } else if (!(g && g.point_px)) delete rec.ground;
+  const t = $("conductor-type").value.trim();
+  const c = S.base.conductor;
+  if (t === "") delete rec.conductor;
+  else if (Number.isFinite(Number(t))) {
+    rec.conductor = Object.assign({}, c && c.mass_kg_per_m != null ? c : {}, { mass_kg_per_m: Number(t) });
+  } else rec.conductor = { name: t };
+}
+
 function checkReady() {
   if (!S.photo) return "choose a photo first";
-  if (!S.ends[0] || !S.ends[1]) return "click both attachment points on the photo first";
+  const missing = S.conductors.findIndex((c) => !c.ends[0] || !c.ends[1]);
+  if (missing >= 0) {
+    selectConductor(missing);
+    return isMulti()
+      ? `click both attachment points of ${conductorLabel(S.conductors[missing], missing)} on the photo first (or remove it)`
+      : "click both attachment points on the photo first";
+  }
   if (!$("camera").value) return "choose a camera file (or calibrate one from chessboard photos)";
   return null;
 }
@@ -473,9 +683,9 @@ function checkReady() {
 function clearResult() {
   S.result = null; S.resultStale = false;
   $("result").classList.remove("stale");
-  for (const id of ["status", "sag", "message", "timing", "result-json"]) $(id).textContent = "";
+  for (const id of ["status", "sag", "eng", "message", "timing", "result-json"]) $(id).textContent = "";
   $("status").className = "badge";
-  $("warnings").replaceChildren(); $("budget").replaceChildren();
+  $("warnings").replaceChildren(); $("budget").replaceChildren(); $("conductor-results").replaceChildren();
   $("sag").removeAttribute("data-sag-m");
   for (let i = 0; i < 3; i++) { const c = $(`inset${i}`); c.getContext("2d").clearRect(0, 0, c.width, c.height); }
 }
@@ -489,19 +699,55 @@ function sagText(d) {
   return s;
 }
 
-function showResult(d, seconds) {
-  S.result = d; S.resultStale = false;
-  $("result").classList.remove("stale");
-  $("status").textContent = d.status;
-  $("status").className = `badge ${statusClass(d.status)}`;
-  $("timing").textContent = seconds != null ? `answered in ${seconds.toFixed(2)} s` : "saved result";
-  $("sag").textContent = sagText(d);
-  if (d.sag_m != null) $("sag").dataset.sagM = String(d.sag_m); else $("sag").removeAttribute("data-sag-m");
+// The CLI's clearance and tension text (sagjax.cli._engineering_text), one
+// item each.
+function engParts(d) {
+  const force = (v, scale, unit = true) => {
+    const big = Math.abs(scale ?? v) >= 1000;
+    return (big ? (v / 1000).toFixed(3) : v.toFixed(1)) + (unit ? (big ? " kN" : " N") : "");
+  };
+  const out = [];
+  if (d.clearance_m != null) {
+    let s = `clearance ${d.clearance_m.toFixed(3)} m`;
+    if (d.clearance_interval_95_m) {
+      const [lo, hi] = d.clearance_interval_95_m;
+      s += `, 95 % interval ${lo.toFixed(3)}-${hi.toFixed(3)} m`;
+    }
+    out.push(s + `, lowest point ${d.clearance_at_m.toFixed(2)} m from end 1`);
+  }
+  if (d.horizontal_tension_n != null) {
+    let s = `horizontal tension ${force(d.horizontal_tension_n)}`;
+    if (d.horizontal_tension_interval_95_n) {
+      const [lo, hi] = d.horizontal_tension_interval_95_n;
+      s += `, 95 % interval ${force(lo, hi, false)}-${force(hi, hi)}`;
+    }
+    out.push(s + (d.model === "parabola" ? " (parabolic approximation)" : ""));
+  }
+  return out;
+}
+
+function messageText(d) {
   const diag = d.diagnostics || {};
   let msg = d.message || "";
   if (d.status === "ok" && diag.span_m) {
     msg += `\n[${d.method}, ${d.model}, wire seen along ${Math.round(100 * diag.support_fraction)} % of the curve, span ${diag.span_m.toFixed(2)} m]`;
   }
+  return msg;
+}
+
+function showResult(d, seconds) {
+  clearResult();
+  S.result = d; S.resultStale = false;
+  $("timing").textContent = seconds != null ? `answered in ${seconds.toFixed(2)} s` : "saved result";
+  $("result-json").textContent = JSON.stringify(d, null, 1);
+  if (Array.isArray(d)) { showConductorResults(d); return; }
+  $("status").textContent = d.status;
+  $("status").className = `badge ${statusClass(d.status)}`;
+  $("sag").textContent = sagText(d);
+  $("eng").replaceChildren(...engParts(d).map((t) => Object.assign(document.createElement("div"), { textContent: t })));
+  if (d.sag_m != null) $("sag").dataset.sagM = String(d.sag_m); else $("sag").removeAttribute("data-sag-m");
+  const diag = d.diagnostics || {};
+  let msg = messageText(d);
   if (d.status !== "ok" && (diag.segments || []).length) {
     msg += "\n\nOn the photo, the curve is green where it lies on the wire, orange where it runs beside one, red dashed where no wire is seen.";
   }
@@ -510,15 +756,59 @@ function showResult(d, seconds) {
     const li = document.createElement("li"); li.textContent = `warning: ${w}`; return li;
   }));
   showBudget(d.budget || []);
-  $("result-json").textContent = JSON.stringify(d, null, 1);
   redraw();
   drawInsets(d).catch(() => {});
 }
 
-function showBudget(rows) {
+// Several conductors: one block each (name, status, sag and interval,
+// clearance and tension, message, warnings), in the conductor's colour; the
+// budget and the insets are those of the selected conductor. A record that
+// could not be measured at all is one error block.
+function showConductorResults(ds) {
+  const n_ok = ds.filter((d) => d.status === "ok").length;
+  const whole = ds.length === 1 && ds[0].conductor == null;
+  $("status").textContent = whole ? ds[0].status : `${ds.length} conductors, ${n_ok} ok`;
+  $("status").className = `badge ${statusClass(whole ? ds[0].status : n_ok === ds.length ? "ok" : "refused")}`;
+  const blocks = ds.map((d, k) => {
+    const b = document.createElement("div");
+    b.className = "cond-result";
+    b.dataset.index = String(k);
+    if (d.conductor != null) b.dataset.conductor = d.conductor;
+    b.style.borderLeftColor = COLOURS[k % COLOURS.length];
+    const head = document.createElement("div");
+    const badge = Object.assign(document.createElement("span"), { className: `badge status ${statusClass(d.status)}`, textContent: d.status });
+    head.append(Object.assign(document.createElement("strong"), { textContent: (d.conductor ?? "record") + " " }), badge);
+    const sag = Object.assign(document.createElement("div"), { className: "sag", textContent: sagText(d) });
+    if (d.sag_m != null) sag.dataset.sagM = String(d.sag_m);
+    const eng = document.createElement("div");
+    eng.className = "eng";
+    eng.replaceChildren(...engParts(d).map((t) => Object.assign(document.createElement("div"), { textContent: t })));
+    const msg = Object.assign(document.createElement("div"), { className: "message", textContent: messageText(d) });
+    const warns = document.createElement("ul");
+    warns.replaceChildren(...(d.warnings || []).map((w) => Object.assign(document.createElement("li"), { textContent: `warning: ${w}` })));
+    b.append(head, sag, eng, msg, warns);
+    b.onclick = () => { if (k < S.conductors.length) selectConductor(k); };
+    return b;
+  });
+  $("conductor-results").replaceChildren(...blocks);
+  highlightResult();
+  redraw();
+}
+
+// The selected conductor's block, budget and insets.
+function highlightResult() {
+  if (!Array.isArray(S.result)) return;
+  for (const b of $("conductor-results").children) b.classList.toggle("active", b.dataset.index === String(S.active));
+  const d = activeResult();
+  showBudget((d && d.budget) || [], d && d.conductor);
+  if (d) drawInsets(d).catch(() => {});
+}
+
+function showBudget(rows, conductor) {
   const top = rows.slice().sort((a, b) => b.contribution_m - a.contribution_m).slice(0, 8);
   const max = Math.max(1e-12, ...top.map((r) => r.contribution_m));
-  const out = top.length ? [Object.assign(document.createElement("h2"), { textContent: "uncertainty budget (sag, mm)" })] : [];
+  const title = "uncertainty budget (sag, mm)" + (conductor != null ? `: ${conductor}` : "");
+  const out = top.length ? [Object.assign(document.createElement("h2"), { textContent: title })] : [];
   for (const r of top) {
     const row = document.createElement("div"); row.className = "row";
     const name = document.createElement("span"); name.textContent = r.input;
@@ -601,7 +891,8 @@ async function save() {
       if (e.status !== 409 || !window.confirm(e.message)) throw e;
       r = await postJSON("/api/save", Object.assign(body, { overwrite: true }));
     }
-    S.recordPath = r.path; S.base = Object.assign({}, rec); delete S.base.uncertainty;
+    S.recordPath = r.path; S.base = Object.assign({}, rec);
+    for (const k of ["uncertainty", "conductors"]) delete S.base[k];
     $("record-path").value = r.path;
     $("saved").textContent = `saved ${r.path}, ${r.result_path}` + (r.plot ? `, ${r.plot}` : "");
     showResult(r.result, null);
@@ -644,6 +935,7 @@ async function pollWarm() {
   try {
     const st = await apiJSON("/api/status");
     const w = $("warm");
+    $("conductor-types").replaceChildren(...(st.conductor_types || []).map((n) => new Option(n)));
     if (st.warm) {
       w.textContent = "ready"; w.className = "badge ok";
       w.title = st.warm_up.note + (st.warm_up.seconds != null ? ` (${st.warm_up.seconds.toFixed(1)} s)` : "");
@@ -658,9 +950,11 @@ async function pollWarm() {
 
 // ------------------------------------------------------------------ start
 
-window.sagjax = { imageToClient, clientToImage, photoToCanvas, canvasToPhoto, state: S, recordFromPage, openRecord, openPhoto };
+window.sagjax = { imageToClient, clientToImage, photoToCanvas, canvasToPhoto, state: S, recordFromPage, openRecord, openPhoto, selectConductor };
 
 setupViewer();
+renderConductors();
+$("add-conductor").onclick = addConductor;
 $("measure").onclick = measure;
 $("save").onclick = save;
 $("calibrate").onclick = calibrateCamera;
