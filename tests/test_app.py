@@ -561,12 +561,17 @@ def test_browser_click_measure_save_reopen(page, app_folder):
     pg.fill("#r1", str(rec["ranges_m"][0]))
     pg.fill("#r2", str(rec["ranges_m"][1]))
     pg.fill("#pitch", str(rec["pitch_deg"]))
+    # Clearance and tension (issue 13): camera height, and a mass in kg/m.
+    pg.fill("#camera-height", "1.6")
+    pg.fill("#conductor-type", "0.5")
     pg.select_option("#camera", "camera.json")
     pg.click("#measure")
     wait_for_answer(pg)
     assert pg.inner_text("#status") == "ok", pg.inner_text("#error")
     page_json = json.loads(pg.text_content("#result-json"))
     sag_text = pg.inner_text("#sag")
+    eng = pg.inner_text("#eng").splitlines()
+    assert eng[0].startswith("clearance ") and eng[1].startswith("horizontal tension "), eng
     screenshot(pg, "app-measure.png")
 
     # Save: the record in the README's format, the result JSON and the overlay.
@@ -578,7 +583,9 @@ def test_browser_click_measure_save_reopen(page, app_folder):
     file_rec = json.loads(saved.read_text())
     assert file_rec["image"] == "photo.jpg" and file_rec["camera"] == "camera.json"
     assert file_rec["ends_px"] == ends
-    assert "uncertainty" not in file_rec
+    assert file_rec["ground"] == {"camera_height_m": 1.6}
+    assert file_rec["conductor"] == {"mass_kg_per_m": 0.5}
+    assert "uncertainty" not in file_rec and "conductors" not in file_rec
 
     # The CLI on the saved record answers exactly what the page showed.
     cli_d = cli_json(saved)
@@ -590,6 +597,7 @@ def test_browser_click_measure_save_reopen(page, app_folder):
     with contextlib.redirect_stdout(code_out), contextlib.redirect_stderr(io.StringIO()):
         cli.main(["measure", str(saved), "--no-cache"])
     assert sag_text in code_out.getvalue(), (sag_text, code_out.getvalue())
+    assert code_out.getvalue().rstrip().endswith("; " + "; ".join(eng)), (eng, code_out.getvalue())
 
     # Saving again asks before replacing; "no" leaves the files as they were.
     before = saved.read_text()
@@ -610,7 +618,10 @@ def test_browser_click_measure_save_reopen(page, app_folder):
     assert float(pg.input_value("#r2")) == rec["ranges_m"][1]
     assert float(pg.input_value("#pitch")) == rec["pitch_deg"]
     assert pg.input_value("#camera") == "camera.json"
+    assert float(pg.input_value("#camera-height")) == 1.6
+    assert pg.input_value("#conductor-type") == "0.5"
     assert pg.inner_text("#sag") == sag_text  # the saved result, shown again
+    assert pg.inner_text("#eng").splitlines() == eng
     screenshot(pg, "app-reopen.png")
 
 
