@@ -528,6 +528,10 @@ def screenshot(pg, name: str) -> None:
     if out:
         from PIL import Image
 
+        # The insets come from crops fetched after the answer: wait for them.
+        if pg.evaluate("window.sagjax.state.result !== null"):
+            pg.wait_for_selector("body[data-insets]", timeout=30_000)
+
         png = Image.open(io.BytesIO(pg.screenshot())).convert("RGB")
         png.quantize(256, method=Image.Quantize.MEDIANCUT).save(Path(out) / name, optimize=True)
 

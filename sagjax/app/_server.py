@@ -2,8 +2,10 @@
 
 A thin layer over the library, like the command line: `POST /api/measure`
 answers with `sagjax.cli.measure_to_dict`, the very function behind
-`sagjax measure --json`; Save writes through the same function (record,
-result JSON, overlay PNG); calibration is `sagjax.calibrate`.
+`sagjax measure --json` (a record with several "conductors": with
+`sagjax.cli.measure_photo_to_dicts`, a list with one object per conductor);
+Save writes through the same functions (record, result JSON, overlay PNG);
+calibration is `sagjax.calibrate`.
 
 Safety (see README, "The app"): every path from the page is relative to
 FOLDER and checked by `sagjax.app._paths.inside` (no absolute paths, no

@@ -346,7 +346,7 @@ function renderConductors() {
     sw.className = "swatch"; sw.style.background = markerColour(k);
     const name = document.createElement("input");
     name.className = "name"; name.value = c.name;
-    name.placeholder = S.conductors.length > 1 ? `conductor ${k + 1}` : "name (for several conductors)";
+    name.placeholder = S.conductors.length > 1 ? `conductor ${k + 1}` : "name (optional)";
     name.oninput = () => {
       c.name = name.value.trim();
       // naming the only conductor switches to the multi-conductor colours
@@ -833,10 +833,12 @@ function sagPoint(curve, ends) {
   return curve[best];
 }
 
+// body[data-insets] says when the insets are drawn (for tests and screenshots).
 async function drawInsets(d) {
+  delete document.body.dataset.insets;
   const curve = d.curve_px || [];
   const used = d.ends_px && d.ends_px.every((p) => p.every(Number.isFinite)) ? d.ends_px : null;
-  if (!used || curve.length < 2) return;
+  if (!used || curve.length < 2) { document.body.dataset.insets = "none"; return; }
   const spots = [used[0], sagPoint(curve, used), used[1]];
   const half = Math.max(12, 0.012 * Math.max(S.W, S.H));
   await Promise.all(spots.map(async ([px, py], i) => {
@@ -851,6 +853,7 @@ async function drawInsets(d) {
     const v = { s, ox: c.width / 2 - (px + 0.5) * s, oy: c.height / 2 - (py + 0.5) * s };
     drawScene(c.getContext("2d"), v, c.width, c.height, crop);
   }));
+  if (activeResult() === d) document.body.dataset.insets = "drawn";
 }
 
 // ------------------------------------------------------------------ actions
