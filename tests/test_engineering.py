@@ -422,6 +422,20 @@ def test_cli_one_line_and_one_json_object_per_conductor(three, tmp_path):
     assert plot.is_file()  # one overlay with every curve
 
 
+def test_cli_a_conductors_list_of_one(three, tmp_path):
+    """A "conductors" list with one entry is still measured photo-wise (it was
+    refused as a record that "lists several conductors")."""
+    path, _, _ = three
+    rec = json.loads(path.read_text())
+    rec["conductors"] = rec["conductors"][:1]
+    one = tmp_path / "one.json"
+    one.write_text(json.dumps(dict(rec, image=str(path.parent / rec["image"]))))
+    code, out, _ = _run_cli("measure", str(one), "--json", "--no-cache", "--uncertainty", "none")
+    assert code == 0, out
+    (obj,) = [json.loads(line) for line in out.splitlines()]
+    assert obj["conductor"] == "A" and obj["status"] == "ok", obj
+
+
 def test_measure_many_gives_one_result_per_conductor(three, tmp_path):
     path, _, _ = three
     ms = sagjax.measure_many([path, tmp_path / "missing.json"], uncertainty="none")
