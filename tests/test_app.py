@@ -939,3 +939,36 @@ def test_browser_every_conductor_of_a_photo(three_page, three_folder):
     for name, (_, sag_text, _) in shown.items():
         b = pg.locator(f"#conductor-results .cond-result[data-conductor='{name}']")
         assert b.locator(".sag").inner_text() == sag_text  # the saved results, shown again
+
+
+def test_browser_keeps_each_conductors_own_fields_and_names_a_bad_entry(three_page, three_folder):
+    """A record's per-conductor fields (its own click sigma, a misspelt field)
+    survive opening and sending; a conductor without ranges is refused with
+    the CLI's message naming that entry, in the page, not as a stack trace."""
+    pg = three_page
+    rec = json.loads((three_folder / "three.json").read_text())
+    rec["conductors"][1]["click_sigma_px"] = 1.5
+    rec["conductors"][1]["colour"] = "blue"  # not a field: its warning must show
+    (three_folder / "extra.json").write_text(json.dumps(rec))
+    pg.evaluate("window.sagjax.openRecord('extra.json')")
+    pg.wait_for_selector("body[data-record='extra.json']")
+    sent = pg.evaluate("window.sagjax.recordFromPage()")
+    assert sent["conductors"] == rec["conductors"]
+    assert sent["ground"] == rec["ground"] and sent["conductor"] == rec["conductor"]
+    pg.select_option("#uncertainty", "none")
+    pg.click("#measure")
+    wait_for_answer(pg)
+    assert pg.inner_text("#status") == "3 conductors, 3 ok", pg.inner_text("#error")
+    warnings = pg.inner_text("#conductor-results .cond-result[data-conductor='B'] ul")
+    assert "conductors[2] 'colour': unknown field" in warnings, warnings
+    # Conductor C's ranges cleared: an error that names conductors[3] ('C').
+    pg.click("#conductors .cond[data-index='2'] .swatch")
+    pg.fill("#r1", "")
+    pg.fill("#r2", "")
+    pg.click("#measure")
+    wait_for_answer(pg)
+    assert pg.inner_text("#status") == "error", pg.inner_text("#error")
+    (block,) = pg.locator("#conductor-results .cond-result").all()
+    assert "conductors[3] ('C')" in block.locator(".message").inner_text()
+    assert "Traceback" not in block.inner_text()
+    (three_folder / "extra.json").unlink()
