@@ -1,11 +1,13 @@
 """`sagjax app`: the JSON API (paths outside FOLDER, uploads, a missing camera,
 a record with a typo, the token) and the page in a real browser (Debian's
 chromium driven by Playwright): click the ends, measure, compare with the CLI,
-save, reopen.
+save, reopen; every conductor of one photo (the three-phase scene of
+tests/scenes.py); Ctrl-C during the start-up compilation.
 
 One uvicorn server runs in a thread of this process for the whole module, so
 JAX compiles the estimator once (for the demo's 1600 x 1200 photo, the size
-test_cli.py measures too). The browser tests skip when /usr/bin/chromium is
+test_cli.py measures too); a second one serves the three-phase folder
+(700 x 525, the size test_engineering.py measures). The browser tests skip when /usr/bin/chromium is
 missing, unless SAGJAX_REQUIRE_BROWSER=1 (set by .ci/run), where they fail.
 """
 

@@ -227,7 +227,9 @@ def create_app(
       `X-Sagjax-Token` header); the CLI sets one when listening beyond the
       loopback interface.
     - `warm_up`: compile the estimator at start-up (in a background thread)
-      for the photo sizes in FOLDER, so that the first Measure is fast.
+      for the photo sizes in FOLDER, so that the first Measure is fast. Its
+      compilation cannot be interrupted: before the process exits, call
+      `finish_warm_up(app.state.sagjax)` (the CLI does), or XLA aborts it.
     """
     from .._engineering import CONDUCTORS
 
