@@ -231,6 +231,14 @@ def run_trial(i: int, spec, seed: int, use_mcmc: bool, mcmc_options: dict | None
         "support_fraction": m.diagnostics.get("support_fraction"),
         "wire_residual_rms_px": m.diagnostics.get("wire_residual_rms_px"),
         "end_shift_px": m.diagnostics.get("end_shift_px"),
+        "lsf_std_px": m.diagnostics.get("lsf_std_px"),
+        "wire_centre_offset_px": m.diagnostics.get("wire_centre_offset_px"),
+        "centre_offsets_px": (m.fit.surroundings or {}).get("centre_offsets_px") if m.fit else None,
+        "centre_std_px": (m.fit.surroundings or {}).get("centre_std_px") if m.fit else None,
+        "merge_delta_chi2": [
+            None if t is None else t.delta_chi2
+            for t in (m.fit.surroundings or {}).get("merge_tests", [])
+        ] if m.fit is not None and hasattr(m.fit, "surroundings") else None,
     }
     if m.uncertainty is None:
         return out
@@ -280,10 +288,20 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def _cov(rows, key_interval) -> dict:
-    hits = [lo <= r["true_sag_m"] <= hi for r in rows for lo, hi in [key_interval(r)]]
+    ivs = [key_interval(r) for r in rows]
+    hits = [lo <= r["true_sag_m"] <= hi for r, (lo, hi) in zip(rows, ivs, strict=True)]
     k, n = int(sum(hits)), len(hits)
     lo, hi = wilson(k, n)
-    return {"n": n, "covered": k, "share": k / n if n else float("nan"), "band95": [lo, hi]}
+    # Mean full width of the 95 % interval over the true sag: what a stratum's
+    # coverage costs (an interval can cover by being wide).
+    width = [(b - a) / r["true_sag_m"] for r, (a, b) in zip(rows, ivs, strict=True)]
+    return {
+        "n": n,
+        "covered": k,
+        "share": k / n if n else float("nan"),
+        "band95": [lo, hi],
+        "mean_width_over_sag": float(np.mean(width)) if n else float("nan"),
+    }
 
 
 def _fmt_cov(c: dict) -> str:
@@ -667,9 +685,12 @@ def _markdown(d: dict) -> str:
     for name, groups in d["splits"].items():
         if not groups:
             continue
-        L.append(f"**{name.replace('_', ' ')}**\n\n| group | coverage |\n|---|---|")
+        L.append(
+            f"**{name.replace('_', ' ')}**\n\n| group | coverage | mean 95 % width / true sag |\n|---|---|---|"
+        )
         for g, cv in groups.items():
-            L.append(f"| {g} | {_fmt_cov(cv)} |")
+            w = cv.get("mean_width_over_sag", float("nan"))
+            L.append(f"| {g} | {_fmt_cov(cv)} | {100 * w:.2f} % |")
         L.append("")
     lv = d["linear_vs_mcmc"]
     if lv:

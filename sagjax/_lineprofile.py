@@ -227,3 +227,84 @@ def segment_merge_tests(
     for i, one, two in zip(np.flatnonzero(ok), ones, twos, strict=True):
         out[i] = _judge(one, two, float(noise_gray[i]), samples_per_px, shape_tol)
     return out
+
+
+def _centre_std(offsets_px, fit: LineFit, k: int, noise_gray: float, samples_per_px: float) -> float:
+    """Std (px) of line k's centre in the least-squares fit `fit`, from the
+    Jacobian of the full model (background, every amplitude and every centre
+    free) at the fit: the noise-only scatter of that centre."""
+    u = np.asarray(offsets_px, np.float64)
+    c = np.asarray(fit.centres_px, np.float64)
+    h = 1e-3 * fit.width_px
+    cols = [line_design(u, c, fit.width_px, fit.bar_px)]
+    for i in range(len(c)):
+        up, dn = c.copy(), c.copy()
+        up[i] += h
+        dn[i] -= h
+        d = (line_design(u, up, fit.width_px, fit.bar_px) - line_design(u, dn, fit.width_px, fit.bar_px))
+        cols.append((d[:, 2 + i] * fit.amplitudes[i] / (2 * h))[:, None])
+    J = np.concatenate(cols, axis=1)
+    cov = np.linalg.pinv(J.T @ J) * max(noise_gray, 1e-9) ** 2 * max(samples_per_px, 1.0)
+    return float(np.sqrt(max(cov[2 + len(c) + k, 2 + len(c) + k], 0.0)))
+
+
+def wire_centre_offsets(
+    offsets_px,
+    tests,
+    noise_gray,
+    samples_per_px: float,
+    two_min_delta_chi2: float,
+    two_min_share: float,
+    use: np.ndarray,
+    reach_widths: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per segment, where the line model puts the wire's centre relative to
+    the curve (px; 0 = on the curve) and that centre's noise-only std
+    (the grid step's rounding included).
+
+    The curve sits on the ridge the localisation map finds; the gray-level
+    line fit is a second, independent estimator of the same centre, which
+    models a neighbour explicitly (the two-line fit, where it is resolved:
+    delta chi-square and the weaker line's share at least the given values)
+    where the ridge filter is pulled by it. Their disagreement beyond the
+    noise is the systematic localisation error this photo shows.
+
+    Only segments in `use` (bool: those where the curve is on a ridge) whose
+    line has the wire's contrast sign (the sign of most segments' lines) and
+    lies within `reach_widths` line widths of the curve count: a line
+    further out is something else the profile holds (an insulator beside
+    the end, a stronger neighbour), which the conductor checks judge, not a
+    wire centre. NaN elsewhere."""
+    n = len(tests)
+    c, s = np.full(n, np.nan), np.full(n, np.nan)
+    fits = [None] * n
+    for i, t in enumerate(tests):
+        if t is None or not use[i] or not np.isfinite(noise_gray[i]):
+            continue
+        two = t.delta_chi2 >= two_min_delta_chi2 and t.minor_share >= two_min_share
+        fit = t.two if two else t.one
+        k = int(np.argmin(np.abs(fit.centres_px)))
+        fits[i] = (fit, k)
+    signs = [np.sign(f.amplitudes[k]) for f, k in (x for x in fits if x is not None)]
+    if not signs:
+        return c, s
+    wire_sign = 1.0 if np.sum(signs) >= 0 else -1.0
+    for i, x in enumerate(fits):
+        if x is None:
+            continue
+        fit, k = x
+        if np.sign(fit.amplitudes[k]) != wire_sign or abs(fit.centres_px[k]) > reach_widths * fit.width_px:
+            continue
+        c[i] = float(fit.centres_px[k])
+        step = CENTRE_STEP_WIDTHS * fit.width_px
+        s[i] = float(np.hypot(_centre_std(offsets_px, fit, k, float(noise_gray[i]), samples_per_px), step / np.sqrt(12.0)))
+    return c, s
+
+
+def systematic_offset_px(centres_px: np.ndarray, stds_px: np.ndarray) -> float:
+    """RMS of the segments' centre offsets beyond their noise: sqrt(mean(c^2
+    - s^2)) over segments with an estimate, each term floored at 0 (NaN if none)."""
+    ok = np.isfinite(centres_px) & np.isfinite(stds_px)
+    if not ok.any():
+        return float("nan")
+    return float(np.sqrt(np.mean(np.maximum(centres_px[ok] ** 2 - stds_px[ok] ** 2, 0.0))))

@@ -308,6 +308,9 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
             "clutter_segment_snr": choice.detail.get("clutter_segment_snr"),
             "segments": st.segments.tolist(),
             "lsf_std_px": st.lsf_std_px,
+            # The line model's wire centre vs the curve, beyond noise (px):
+            # the evidence behind the systematic wire term of the budget.
+            "wire_centre_offset_px": fit.surroundings.get("systematic_offset_px"),
             "evidence_px": fit.evidence_px,
             "reduction": fit.summary["reduction"],
             "timings_s": dict(fit.timings_s),

@@ -56,7 +56,16 @@ from . import _evidence as ev
 from . import _lineprofile as lp
 from . import _result as R
 from ._camera import Camera
-from ._conductor import MIN_SUPPORT, Hypothesis, choose, curves_apart_px, distinct, surroundings
+from ._conductor import (
+    MERGE_DELTA_CHI2,
+    MERGE_MIN_SHARE,
+    MIN_SUPPORT,
+    Hypothesis,
+    choose,
+    curves_apart_px,
+    distinct,
+    surroundings,
+)
 from ._geometry import image_curve_px, k_from_sag_ratio, sag_ratio, span_summary
 
 # Scales (px) of the full-resolution ridge maps, coarse to fine. 1.2 px
@@ -1084,8 +1093,14 @@ def _surroundings(p: _Problem, fine: Maps, win: Hypothesis) -> dict:
         MERGE_SHAPE_TOL,
     )
     w = st.lsf_std_px
+    centres, centre_std = lp.wire_centre_offsets(
+        u, tests, noise, 1.0 / MERGE_STEP_PX, MERGE_DELTA_CHI2, MERGE_MIN_SHARE, st.segments == SEG_ON
+    )
     return {
         "merge_tests": tests,
+        "centre_offsets_px": centres,
+        "centre_std_px": centre_std,
+        "systematic_offset_px": lp.systematic_offset_px(centres, centre_std),
         "own_snr": segment_snr(fine, win.curve_px, ON_TOL_WIDTHS * w, p.gray.shape),
         "clutter_snr": clutter_snr(p.gray, win.curve_px, BESIDE_REACH_WIDTHS * w),
     }

@@ -119,3 +119,69 @@ def test_a_segment_without_profile_is_skipped():
     prof = np.stack([profile(0.0), np.full(len(OFFSETS_PX), np.nan)])
     out = L.segment_merge_tests(OFFSETS_PX, prof, np.array([1.0, 1.0]), WIDTH_PX, SAMPLES_PER_PX)
     assert out[0] is not None and out[1] is None
+
+
+def _segment_tests(centres_per_segment, amp, seed, noise=NOISE_GRAY):
+    rng = np.random.default_rng(seed)
+    prof = np.stack(
+        [profile(c, amp=amp) + rng.normal(0.0, noise, len(OFFSETS_PX)) for c in centres_per_segment]
+    )
+    noise_gray = np.full(len(prof), noise)
+    tests = L.segment_merge_tests(
+        OFFSETS_PX, prof, noise_gray, WIDTH_PX, SAMPLES_PER_PX, **PIPELINE
+    )
+    return tests, noise_gray
+
+
+def _offsets(tests, noise_gray, use=None):
+    use = np.ones(len(tests), bool) if use is None else use
+    return L.wire_centre_offsets(
+        OFFSETS_PX, tests, noise_gray, SAMPLES_PER_PX, C.MERGE_DELTA_CHI2, C.MERGE_MIN_SHARE, use
+    )
+
+
+def test_centre_offsets_of_a_wire_on_the_curve_are_noise():
+    # 16 segments of a lone line on the curve: the line model's centres
+    # scatter by their own stated std, so the systematic part is ~0.
+    tests, noise = _segment_tests([0.0] * 16, amp=-20.0, seed=11)
+    c, s = _offsets(tests, noise)
+    assert np.all(np.isfinite(c)) and np.all(s > 0)
+    z = c / s
+    assert np.sqrt(np.mean(z**2)) < 2.0  # the stated std is the scatter's scale
+    assert L.systematic_offset_px(c, s) < 0.1 * WIDTH_PX
+
+
+def test_centre_offsets_see_a_curve_held_off_the_wire():
+    # The curve 0.4 widths beside the wire along the span (a ridge pulled
+    # by a neighbour, a bias of the locator): measured as such.
+    tests, noise = _segment_tests([0.4 * WIDTH_PX] * 16, amp=-20.0, seed=12)
+    c, s = _offsets(tests, noise)
+    assert np.median(c) == pytest.approx(0.4 * WIDTH_PX, abs=0.1)
+    assert L.systematic_offset_px(c, s) == pytest.approx(0.4 * WIDTH_PX, abs=0.1)
+
+
+def test_centre_offsets_use_the_line_nearest_the_curve_of_a_resolved_pair():
+    # Two lines 3 widths apart, the curve 0.3 widths off the nearer one: the
+    # two-line fit is resolved and the nearer line's centre is the wire's.
+    tests, noise = _segment_tests([[0.3, -2.7]] * 16, amp=-30.0, seed=13)
+    c, s = _offsets(tests, noise)
+    assert np.median(c) == pytest.approx(0.3, abs=0.12)
+    # Two widths apart the pair is one blurred bar to the fit: the offset is
+    # then to the blend's centre, larger than the wire's own (a bias the
+    # budget overstates rather than misses).
+    tests, noise = _segment_tests([[0.3, -1.7]] * 16, amp=-30.0, seed=13)
+    c, s = _offsets(tests, noise)
+    assert np.median(c) == pytest.approx(-0.7, abs=0.12)
+
+
+def test_centre_offsets_skip_unused_other_sign_and_far_lines():
+    tests, noise = _segment_tests([0.0, 0.0, 2.5 * WIDTH_PX, 0.0], amp=-20.0, seed=14)
+    bright, _ = _segment_tests([0.0], amp=+20.0, seed=15)
+    tests = tests + bright
+    noise = np.append(noise, NOISE_GRAY)
+    use = np.array([True, False, True, True, True])
+    c, s = _offsets(tests, noise, use)
+    # segment 1 unused, 2's line is beyond a width, 4's line is bright (the
+    # wire is dark in most segments): none of them is a centre of this wire.
+    assert np.isfinite(c[[0, 3]]).all() and np.isnan(c[[1, 2, 4]]).all()
+    assert np.isnan(L.systematic_offset_px(np.full(3, np.nan), np.full(3, np.nan)))
