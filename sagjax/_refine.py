@@ -1118,8 +1118,31 @@ def fit_refine(
     pitch_deg: float = 0.0,
     grid_ratio: np.ndarray | None = None,
 ) -> RefineFit:
-    """Coarse-to-fine fit with conductor hypotheses (module docstring). Call
-    inside `jax.enable_x64(True)`."""
+    """Coarse-to-fine fit with conductor hypotheses (module docstring), in
+    the stages below: seed, full-resolution maps, hypotheses, choice,
+    surroundings. Call inside `jax.enable_x64(True)`."""
+    p = _problem(gray, camera, ends_px, ranges_m, model, click_sigma_px, roll_deg, pitch_deg)
+    seed = _coarse_seed(p, grid_ratio)  # 1-3: coarse seed and a distinct coarse rival
+    reach = max(HYP_REACH_MIN_PX, 4.0 * coarse_factor(*gray.shape[::-1]))
+    fine, station_tiles, k_s, e_s = _fine_stage(p, seed, reach)  # 4
+    hyps = _hypotheses(p, fine, seed, k_s, e_s, reach)  # 5
+    t0 = time.perf_counter()
+    choice = choose(hyps)
+    win = hyps[choice.index]
+    t0 = p.lap("choice", t0)
+    # 6. what lies around an accepted winner: a conductor merged with it at
+    # the blur scale, and the background's own ridges (`_conductor.surroundings`).
+    around = _surroundings(p, fine, win) if choice.status == R.OK else {}
+    if around:
+        choice = surroundings(
+            choice, around["merge_tests"], around["own_snr"], around["clutter_snr"], SEGMENT_SNR_MIN
+        )
+    p.lap("surroundings", t0)
+    return _refine_fit(p, seed, fine, station_tiles, hyps, choice, around)
+
+
+def _problem(gray, camera, ends_px, ranges_m, model, click_sigma_px, roll_deg, pitch_deg):
+    """The fit's fixed inputs (`_Problem`)."""
     H, W = gray.shape
     span = Span(
         jnp.asarray(ends_px, jnp.float64),
@@ -1130,7 +1153,7 @@ def fit_refine(
     summ = span_summary(
         model, camera, span.ends_px, span.ranges_m, 0.0, span.roll_deg, span.pitch_deg
     )
-    p = _Problem(
+    return _Problem(
         model=model,
         camera=camera,
         gray=gray,
@@ -1141,15 +1164,16 @@ def fit_refine(
         n=n_samples_for(W, H),
     )
 
-    # 1-3. coarse seed (and a distinct coarse rival, if any).
-    seed = _coarse_seed(p, grid_ratio)
-    f = coarse_factor(W, H)
-    reach = max(HYP_REACH_MIN_PX, 4.0 * f)
+
+def _fine_stage(p: _Problem, seed, reach: float):
+    """Step 4: full-resolution maps in a band around the seed curves, and the
+    seed refined on the 2 px maps. The station map and the localisation map
+    (`p.loc`) are built in a thread meanwhile. Returns (station maps, their
+    TiledMap, k, ends)."""
+    H, W = p.gray.shape
     seed_curves = [p.curve(seed.k, seed.ends_px)]
     if seed.rival is not None:
         seed_curves.append(p.curve(*seed.rival))
-
-    # 4. full-resolution maps; the seed refined on the 2 px map.
     t0 = time.perf_counter()
     band_map = _fine_maps(p, seed_curves, reach)
     n_fine = n_samples_for(W, H, FINE_SPACING_PX)
@@ -1165,20 +1189,26 @@ def fit_refine(
             t0 = p.lap(f"fine_refine_{s_px:g}px", t0)
         tm, spent = station_job.result()
         tm_loc, spent_loc = loc_job.result()
-    fine = tiled_maps(tm)
     p.loc = tiled_maps(tm_loc)
     p.timings[f"localisation_map_{STATION_SIGMA_PX:g}px (thread)"] = spent_loc
-    t0 = p.lap(f"fine_evidence_{STATION_SIGMA_PX:g}px (waited)", t0)
+    p.lap(f"fine_evidence_{STATION_SIGMA_PX:g}px (waited)", t0)
     p.timings[f"fine_evidence_{STATION_SIGMA_PX:g}px (thread)"] = spent
+    return tiled_maps(tm), tm, k_s, e_s
 
-    # 5. hypotheses: the seed, the coarse rival, and every other ridge the
-    # sweep finds near the seed (through the clicks and through the seed's
-    # ends), each refined on the station map and polished on its own wire.
+
+def _hypotheses(p: _Problem, fine: Maps, seed, k_s: float, e_s, reach: float) -> list[Hypothesis]:
+    """Step 5: the seed, the coarse rival, and every other ridge the sweep
+    finds near the seed (through the clicks and through the seed's ends),
+    each refined on the station map and polished on its own wire; then every
+    one's stations judged in the same unit, the wire's line-spread width.
+    Distinct curves only."""
+    t0 = time.perf_counter()
+    n_fine = n_samples_for(p.gray.shape[1], p.gray.shape[0], FINE_SPACING_PX)
     hyps = [_hypothesis(p, fine, k_s, e_s, "seed")]
     starts = []
     if seed.rival is not None:
         starts.append((seed.rival[0], seed.rival[1], "rival"))
-    for ends in (np.asarray(span.ends_px), e_s):
+    for ends in (np.asarray(p.span.ends_px), e_s):
         starts += [(k, ends, "sweep") for k in _sweep_seeds(p, fine, k_s, ends, reach)]
     for k, ends, source in starts:
         if any(curves_apart_px(p.curve(k, ends), h.curve_px) < 0.5 for h in hyps):
@@ -1191,7 +1221,7 @@ def fit_refine(
     # "finds" a narrow dip, so it has no say).
     best_support = max(h.stations.support_fraction for h in hyps)
     on_wire = [h.stations.support_fraction >= min(MIN_SUPPORT, best_support) for h in hyps]
-    profiles = [wire_profile(gray, h.stations) for h in hyps]  # (std, asymmetry)
+    profiles = [wire_profile(p.gray, h.stations) for h in hyps]  # (std, asymmetry)
     widths = [pr[0] for pr, on in zip(profiles, on_wire, strict=True) if on]
     widths = [w for w in widths if np.isfinite(w)]
     lsf = float(np.clip(min(widths), 0.5, 8.0)) if widths else DEFAULT_WIDTH_PX
@@ -1203,40 +1233,33 @@ def fit_refine(
         )
         for h, pr in zip(hyps, profiles, strict=True)
     ]
-    t0 = p.lap("hypotheses", t0)
-    hyps = distinct(hyps)
-    choice = choose(hyps)
-    win = hyps[choice.index]
-    t0 = p.lap("choice", t0)
+    p.lap("hypotheses", t0)
+    return distinct(hyps)
 
-    # 6. what lies around an accepted winner: a conductor merged with it at
-    # the blur scale, and the background's own ridges (`_conductor.surroundings`).
-    around = _surroundings(p, fine, win) if choice.status == R.OK else {}
-    if around:
-        choice = surroundings(
-            choice, around["merge_tests"], around["own_snr"], around["clutter_snr"], SEGMENT_SNR_MIN
-        )
-    p.lap("surroundings", t0)
 
+def _refine_fit(p: _Problem, seed, fine: Maps, station_tiles, hyps, choice, around) -> RefineFit:
+    """The winner's fit with everything the checks and the budget use."""
     t0 = time.perf_counter()
+    win = hyps[choice.index]
     # "Before" = the grid's best curve through the clicked ends, on the same map
     # as "after", so the two numbers compare.
-    grid_seed = span_curve(model, camera, span, jnp.asarray(seed.grid_k[seed.grid_best]), p.n)
+    grid_seed = span_curve(p.model, p.camera, p.span, jnp.asarray(seed.grid_k[seed.grid_best]), p.n)
     summary = {
         key: float(v)
         for key, v in span_summary(
-            model,
-            camera,
+            p.model,
+            p.camera,
             jnp.asarray(win.ends_px),
-            span.ranges_m,
+            p.span.ranges_m,
             win.k,
-            span.roll_deg,
-            span.pitch_deg,
+            p.span.roll_deg,
+            p.span.pitch_deg,
         ).items()
     }
     p.lap("stations", t0)
+    reduction = float(coarse_factor(*p.gray.shape[::-1]))
     return RefineFit(
-        model=model,
+        model=p.model,
         k=win.k,
         ends_px=win.ends_px,
         curve_px=win.curve_px,
@@ -1249,9 +1272,9 @@ def fit_refine(
         iterations=p.iterations,
         solver_results=p.codes,
         stations=win.stations,
-        summary=summary | {"coarse_fitness_seed": seed.fitness_seed_coarse, "reduction": float(f)},
+        summary=summary | {"coarse_fitness_seed": seed.fitness_seed_coarse, "reduction": reduction},
         polish=win.polish,
-        evidence_px=tm.covered_px,
+        evidence_px=station_tiles.covered_px,
         timings_s=p.timings,
         fine_maps=fine,
         hypotheses=hyps,
