@@ -109,6 +109,16 @@ MERGE_MIN_SEGMENTS = 1
 # out by at least 2.4x (the faintest), so neither threshold touches them.
 CLUTTER_MAX_RATE = 0.4
 CLUTTER_STANDOUT = 2.0
+# A band, not a wire (rule 4). The single-line model's bar width (the line's
+# own width before the blur, `_lineprofile.LineFit.bar_px`), turned into
+# metres with the measured ranges and the focal length, median over the
+# segments the curve is on: a single conductor is at most ~5 cm across and a
+# bundle's sub-conductors ~0.45 m apart, so a line wider than this is a tree
+# line, a roof edge or a road, which a curve can follow for most of the span
+# where the true wire is too faint to see (found in benchmarks/engineering.py
+# seed 2, #54: a 10 px bar at 250 m, 2.5 m "wide", read +147 % sag "ok").
+# In metres, not pixels: the same wire is 10 px wide at 5 m and 0.2 px at 250 m.
+MAX_LINE_WIDTH_M = 0.6
 
 
 @dataclass(frozen=True)
@@ -356,17 +366,31 @@ def clutter_rate(clutter_snr: np.ndarray, snr_min: float) -> float:
     return float(np.median(rates)) if rates else 0.0
 
 
+def line_width_m(merge_tests, on: np.ndarray, m_per_px: np.ndarray) -> float:
+    """Median over the segments in `on` (with a test) of the single-line
+    fit's bar width in metres (`m_per_px`: the segment's range / focal
+    length); NaN if none."""
+    w = [t.one.bar_px * s for t, o, s in zip(merge_tests, on, m_per_px, strict=True) if o and t is not None]
+    return float(np.median(w)) if w else float("nan")
+
+
 def surroundings(
-    choice: Choice, merge_tests, own_snr: np.ndarray, clutter_snr: np.ndarray, snr_min: float
+    choice: Choice,
+    merge_tests,
+    own_snr: np.ndarray,
+    clutter_snr: np.ndarray,
+    snr_min: float,
+    width_m: float = float("nan"),
 ) -> Choice:
-    """Rule 4 on an ok choice: refuse a winner merged with a neighbour, or one
-    that does not stand out from the background's own ridges. `own_snr`:
-    the winner's segment SNRs (on the curve), `clutter_snr`: the parallel
-    curves' (`_refine.segment_snr` / `clutter_snr`), `snr_min`: the segment
-    test's threshold."""
+    """Rule 4 on an ok choice: refuse a winner merged with a neighbour, one
+    that follows a band far wider than a conductor (`width_m`, from
+    `line_width_m`), or one that does not stand out from the background's
+    own ridges. `own_snr`: the winner's segment SNRs (on the curve),
+    `clutter_snr`: the parallel curves' (`_refine.segment_snr` /
+    `clutter_snr`), `snr_min`: the segment test's threshold."""
     if choice.status != R.OK:
         return choice
-    detail = dict(choice.detail)
+    detail = dict(choice.detail) | {"line_width_m": width_m}
     merged = merged_segments(merge_tests)
     detail["merged_segments"] = np.flatnonzero(merged).tolist()
     rate = clutter_rate(clutter_snr, snr_min)
@@ -383,6 +407,8 @@ def surroundings(
         return dataclasses.replace(
             choice, status=R.AMBIGUOUS, reason="merged_neighbour", detail=detail
         )
+    if width_m > MAX_LINE_WIDTH_M:
+        return dataclasses.replace(choice, status=R.NO_EVIDENCE, reason="too_wide", detail=detail)
     if rate >= CLUTTER_MAX_RATE and own < CLUTTER_STANDOUT * bg:
         return dataclasses.replace(choice, status=R.NO_EVIDENCE, reason="clutter", detail=detail)
     return dataclasses.replace(choice, detail=detail)

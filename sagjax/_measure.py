@@ -304,6 +304,7 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
             "chosen_hypothesis": choice.index,
             "merged_segments": choice.detail.get("merged_segments"),
             "clutter_rate": choice.detail.get("clutter_rate"),
+            "line_width_m": choice.detail.get("line_width_m"),
             "own_segment_snr": choice.detail.get("own_segment_snr"),
             "clutter_segment_snr": choice.detail.get("clutter_segment_snr"),
             "segments": st.segments.tolist(),
@@ -426,6 +427,14 @@ def _choice_message(fit, rec, model) -> str:
             f"{_where(fit, runs)}, and the curve runs between them, on neither (candidate sag "
             f"{win.sag_m:.3f} m): it may blend two wires. Photograph from where the wires "
             "separate more, or closer; check the overlay."
+        )
+    if ch.reason == "too_wide":
+        return (
+            f"the line under the fitted curve is {d.get('line_width_m', float('nan')):.2f} m wide at "
+            f"the measured ranges (median over the segments; a conductor is a few cm across, a "
+            f"bundle at most ~{C.MAX_LINE_WIDTH_M:g} m): the curve follows a band, an edge or a "
+            "structure (a tree line, a roof, the horizon), not the wire, which may be too faint "
+            "to see here. Check the clicks and the ranges; a closer photo against the sky helps."
         )
     if ch.reason == "clutter":
         return (

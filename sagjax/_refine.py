@@ -58,6 +58,7 @@ from . import _result as R
 from ._camera import Camera
 from ._conductor import (
     MERGE_DELTA_CHI2,
+    line_width_m,
     MERGE_MIN_SHARE,
     MIN_SUPPORT,
     Hypothesis,
@@ -1096,8 +1097,14 @@ def _surroundings(p: _Problem, fine: Maps, win: Hypothesis) -> dict:
     centres, centre_std = lp.wire_centre_offsets(
         u, tests, noise, 1.0 / MERGE_STEP_PX, MERGE_DELTA_CHI2, MERGE_MIN_SHARE, st.segments == SEG_ON
     )
+    # Metres per pixel across the wire at each segment: its range (linear
+    # between the two ends' ranges) over the focal length.
+    t_seg = (np.arange(N_SEGMENTS) + 0.5) / N_SEGMENTS
+    f_px = 0.5 * (float(p.camera.fx_px) + float(p.camera.fy_px))
+    m_per_px = np.interp(t_seg, [0.0, 1.0], np.asarray(p.span.ranges_m)) / f_px
     return {
         "merge_tests": tests,
+        "line_width_m": line_width_m(tests, st.segments == SEG_ON, m_per_px),
         "centre_offsets_px": centres,
         "centre_std_px": centre_std,
         "systematic_offset_px": lp.systematic_offset_px(centres, centre_std),
@@ -1135,7 +1142,12 @@ def fit_refine(
     around = _surroundings(p, fine, win) if choice.status == R.OK else {}
     if around:
         choice = surroundings(
-            choice, around["merge_tests"], around["own_snr"], around["clutter_snr"], SEGMENT_SNR_MIN
+            choice,
+            around["merge_tests"],
+            around["own_snr"],
+            around["clutter_snr"],
+            SEGMENT_SNR_MIN,
+            around["line_width_m"],
         )
     p.lap("surroundings", t0)
     return _refine_fit(p, seed, fine, station_tiles, hyps, choice, around)

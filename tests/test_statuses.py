@@ -148,6 +148,14 @@ def scene(name: str) -> tuple[np.ndarray, dict]:
         # every 8 px (siding, a tiled roof): nothing tells the curve from the
         # background's own lines.
         return draw([c + np.array([0.0, 8.0 * k]) for k in range(-9, 10)], contrast=40.0), record()
+    if name in ("band", "thick_cable"):
+        # A dark band 9 px wide along the curve (a tree line, a roof edge): at
+        # 300 m it is 2.7 m wide, no conductor; the same photo with ranges of
+        # 30 m is a 0.27 m thick cable close by, which is measured.
+        n = normals(c)
+        img = draw([c + o * n for o in np.arange(-4.0, 4.01, 0.25)], contrast=8.0)
+        scale = 10.0 if name == "band" else 1.0
+        return img, record(ranges_m=(scale * RANGES).tolist())
     if name == "short":
         return draw([c]), record(ends_px=[[500.0, 300.0], [580.0, 302.0]])
     raise KeyError(name)
@@ -174,6 +182,7 @@ CASES = [
     ("end_off", R.AMBIGUOUS, "end_slid", ("MAX_END_SLIDE_SIGMAS", 99.0)),
     ("merged", R.AMBIGUOUS, "merged_neighbour", ("MERGE_MIN_SEGMENTS", 99)),
     ("striped", R.NO_EVIDENCE, "clutter", ("CLUTTER_MAX_RATE", 2.0)),
+    ("band", R.NO_EVIDENCE, "too_wide", ("MAX_LINE_WIDTH_M", np.inf)),
 ]
 
 
@@ -206,6 +215,19 @@ def test_each_refusal_is_produced_and_needs_its_check(name, status, reason, off,
     monkeypatch.setattr(C, off[0], off[1])
     m_off = measure(img, rec=rec)
     assert (m_off.status, m_off.diagnostics["choice_reason"]) != (status, reason)
+
+
+def test_a_thick_cable_close_by_is_not_a_band():
+    # The band's photo with ranges a tenth as long: the same pixels, a
+    # 0.27 m wide line, within what a conductor (bundle) can be.
+    img, rec = scene("thick_cable")
+    m = measure(img, rec=rec)
+    assert m.status == R.OK, m.message
+    assert 0.1 < m.diagnostics["line_width_m"] < C.MAX_LINE_WIDTH_M
+    band = measure(*scene("band")[:1], rec=scene("band")[1])
+    assert band.diagnostics["line_width_m"] == pytest.approx(
+        10 * m.diagnostics["line_width_m"], rel=0.05
+    )
 
 
 def test_partial_evidence_says_where_the_wire_is_missing():
