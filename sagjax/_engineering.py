@@ -43,6 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import _aot
 from ._camera import backproject_cam
 from ._geometry import height_ratio, level_rotation, span_frame
 
@@ -218,7 +219,7 @@ def quantities_of(problem, theta, gamma, use_point: bool):
     return out
 
 
-@partial(jax.jit, static_argnames=("use_point",))
+@_aot.jit(static_argnames=("use_point",))
 def _quantities_and_point(problem, theta, gamma, use_point: bool):
     from . import _uncertainty as U
 
@@ -231,14 +232,14 @@ def _quantities_and_point(problem, theta, gamma, use_point: bool):
     return out, project_cam(cam, low_cam[None])[0]
 
 
-@partial(jax.jit, static_argnames=("use_point",))
+@_aot.jit(static_argnames=("use_point",))
 def _jac(problem, theta, gamma, use_point: bool):
     """d OUTPUTS / d theta (5, N_THETA) and d OUTPUTS / d gamma (5, 5)."""
     f = partial(quantities_of, problem, use_point=use_point)
     return jax.jacfwd(lambda th: f(th, gamma))(theta), jax.jacfwd(lambda g: f(theta, g))(gamma)
 
 
-@partial(jax.jit, static_argnames=("use_point",))
+@_aot.jit(static_argnames=("use_point",))
 def _quantities_batch(problem, thetas, gammas, use_point: bool):
     return jax.vmap(lambda th, g: quantities_of(problem, th, g, use_point))(thetas, gammas)
 

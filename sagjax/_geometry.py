@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from . import _aot
 from ._camera import Camera, backproject_cam, project_cam
 
 Model = Literal["parabola", "catenary"]
@@ -97,7 +98,7 @@ def _catenary_ratio_and_slope(k, q):
     return jax.vmap(jax.value_and_grad(lambda kk: sag_ratio("catenary", q, kk)))(k)
 
 
-@jax.jit
+@_aot.jit
 def _catenary_k_newton(ratio, q):
     """Newton on sag_ratio(k) = ratio from k = 8 ratio (the parabola's), all
     ratios at once, until every step is < 1e-13 (at most 30 steps): one XLA
@@ -180,7 +181,7 @@ def image_curve_px(
     return project_cam(camera, pts_cam)
 
 
-@partial(jax.jit, static_argnames=("model",))
+@_aot.jit(static_argnames=("model",))
 def span_summary(
     model: Model,
     camera: Camera,

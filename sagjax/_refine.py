@@ -52,6 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from . import _aot
 from . import _evidence as ev
 from . import _lineprofile as lp
 from . import _result as R
@@ -155,7 +156,7 @@ def curve_fitness(maps: Maps, pts_px: jax.Array) -> jax.Array:
     return jnp.sum(vals * w) / jnp.maximum(jnp.sum(w), 1e-9)
 
 
-_fitness_jit = jax.jit(curve_fitness)
+_fitness_jit = _aot.jit(curve_fitness)
 
 
 class Span(eqx.Module):
@@ -167,7 +168,7 @@ class Span(eqx.Module):
     pitch_deg: jax.Array
 
 
-@partial(jax.jit, static_argnames=("model", "n"))
+@_aot.jit(static_argnames=("model", "n"))
 def span_curve(model: str, camera: Camera, span: Span, k, n: int):
     t = jnp.linspace(0.0, 1.0, n)
     return image_curve_px(
@@ -178,7 +179,7 @@ def span_curve(model: str, camera: Camera, span: Span, k, n: int):
 GRID_BATCH = 64  # curves per lax.map batch in the grid
 
 
-@partial(jax.jit, static_argnames=("model", "n"))
+@_aot.jit(static_argnames=("model", "n"))
 def grid_fitness(model: str, camera: Camera, span: Span, maps: Maps, k_values, n: int):
     """Fitness of each k with the ends as given (vectorised over k in batches:
     a single vmap over all ~300 curves streams ~100 MB of float64
@@ -203,7 +204,14 @@ class RefineOut(eqx.Module):
     result: optx.RESULTS
 
 
-@partial(jax.jit, static_argnames=("model", "n", "max_steps"))
+# `refine` and `polish` return these: tell `jax.export` how to name them.
+_aot.register_constant_node(optx.RESULTS.successful, "optimistix.RESULTS")
+_aot.register_constant_node(
+    RefineOut(*(jnp.zeros(()),) * 5, result=optx.RESULTS.successful), "sagjax.RefineOut"
+)
+
+
+@_aot.jit(static_argnames=("model", "n", "max_steps"))
 def refine(
     model: str,
     camera: Camera,
@@ -275,7 +283,7 @@ def refine(
 # Stations: the wire across the fitted curve.
 
 
-@partial(jax.jit, static_argnames=("n_offsets",))
+@_aot.jit(static_argnames=("n_offsets",))
 def station_profiles(maps: Maps, pts_px, normals, n_offsets: int):
     offs = jnp.linspace(-PROFILE_HALF_PX, PROFILE_HALF_PX, n_offsets)
     q = pts_px[:, None, :] + offs[None, :, None] * normals[:, None, :]
@@ -682,7 +690,7 @@ def wire_points(stations: StationReport, max_n: int = MAX_STATIONS):
     return t, pts, nrm, w
 
 
-@partial(jax.jit, static_argnames=("model",))
+@_aot.jit(static_argnames=("model",))
 def polish(
     model: str,
     camera: Camera,
@@ -839,6 +847,10 @@ class _Problem:
         return eqx.tree_at(lambda s: s.ends_px, self.span, jnp.asarray(ends_px, jnp.float64))
 
     def curve(self, k, ends_px, n: int | None = None) -> np.ndarray:
+        # k as a float64 array whether it comes as a Python float or from a
+        # solver: a weak-typed scalar is another signature (another trace,
+        # another compiled computation) for the same numbers.
+        k = jnp.asarray(k, jnp.float64)
         return np.asarray(
             span_curve(self.model, self.camera, self.with_ends(ends_px), k, n or self.n)
         )
@@ -961,7 +973,9 @@ def _polish_on_wire(p: _Problem, fine: Maps, k, ends_px, width_px: float):
         return float(k), np.asarray(ends_px), curve, stations, info
     tw, wp, nr, w = wire_points(stations)
     sig = max(float(stations.residual_rms_px), 0.05)
-    k_p, e_p = k, jnp.asarray(ends_px)
+    # Strong float64 k: the second pass feeds polish's own output back, so
+    # both passes then share one signature (one computation, not two).
+    k_p, e_p = jnp.asarray(k, jnp.float64), jnp.asarray(ends_px)
     for _ in range(2):
         k_p, e_p, r, steps, res = polish(
             p.model,

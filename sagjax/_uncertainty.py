@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from . import _aot
 from . import _result as R
 from ._camera import PARAM_NAMES, Camera
 from ._geometry import image_curve_px, span_summary
@@ -120,7 +121,7 @@ def wire_residuals(problem: Problem, theta):
 
 # Eager calls of the residuals would compile their inner loops (undistortion)
 # afresh for every record: one jitted entry point, traced once.
-_wire_residuals_jit = jax.jit(wire_residuals)
+_wire_residuals_jit = _aot.jit(wire_residuals)
 
 
 def prior_residuals(problem: Problem, theta):
@@ -220,7 +221,7 @@ def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
 # Optimum and linear budget.
 
 
-@partial(jax.jit, static_argnames=("n_free",))
+@_aot.jit(static_argnames=("n_free",))
 def _solve(problem: Problem, theta0, free_idx, n_free: int):
     def fn(z, _):
         theta = theta0.at[free_idx].set(z)
@@ -231,7 +232,7 @@ def _solve(problem: Problem, theta0, free_idx, n_free: int):
     return theta0.at[free_idx].set(sol.value), sol.result
 
 
-@partial(jax.jit, static_argnames=("n_free",))
+@_aot.jit(static_argnames=("n_free",))
 def _jacobians(problem: Problem, theta, free_idx, n_free: int):
     def r_of(z):
         return residuals(problem, theta.at[free_idx].set(z))
@@ -243,7 +244,7 @@ def _jacobians(problem: Problem, theta, free_idx, n_free: int):
     return jax.jacfwd(r_of)(z), jax.grad(s_of)(z), r_of(z), s_of(z)
 
 
-@jax.jit
+@_aot.jit
 def _sag_batch(problem: Problem, thetas):
     return jax.vmap(lambda th: sag_of(problem, th))(thetas)
 
@@ -366,13 +367,13 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
 # MCMC.
 
 
-@jax.jit
+@_aot.jit
 def _lp_batch(problem: Problem, theta_full, free_idx, z):
     th = jax.vmap(lambda zz: theta_full.at[free_idx].set(zz))(z)
     return jax.vmap(lambda t: log_prob(problem, t))(th)
 
 
-@jax.jit
+@_aot.jit
 def _sag_free_batch(problem: Problem, theta_full, free_idx, z):
     return jax.vmap(lambda zz: sag_of(problem, theta_full.at[free_idx].set(zz)))(z)
 

@@ -38,11 +38,16 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | No
     the CLI calls this; library users opt in by calling it themselves)."""
     import jax
 
+    from . import _aot
+
     path = Path(path) if path else cache_dir()
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError:
         return None
+    # Traced-and-lowered computations beside the compiled ones: a fresh
+    # process then neither traces nor lowers what an earlier one did.
+    _aot.set_folder(path / "exported")
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.05)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)

@@ -1,0 +1,270 @@
+"""Serialized jitted computations (`jax.export`) in the command line's cache folder.
+
+Why: with JAX's persistent compilation cache filled, a fresh process still
+traces every jitted function in Python and lowers it to MLIR before the cache
+can even be consulted (optimistix's solvers and the undistortion's custom JVP
+are slow to trace): that was ~6 of the ~8 s of a cold `sagjax measure` on two
+cores. An exported computation is read back as StableHLO, so a later process
+skips both; the XLA compilation of it then hits the persistent cache.
+
+`jit(f, static_argnames=...)` is `jax.jit` for a module-level function. It is a
+pass-through (the plain jitted call) unless a folder is set with
+`set_folder` (`sagjax.cli.enable_compilation_cache` does it): the library on
+its own never writes files. With a folder, each call with concrete arguments
+is looked up under a key of everything that can change the computation:
+
+- this file format, the function's name and its static arguments;
+- the pytree structure, shapes, dtypes and weak types of the other arguments;
+- whether float64 is on (sagjax scopes it with `jax.enable_x64`), the backend;
+- the versions of jax, jaxlib, equinox, lineax and optimistix, and a hash of
+  every sagjax source file (a changed line anywhere makes every artifact stale).
+
+A missing, corrupt, truncated or foreign artifact (its embedded key differs)
+is re-exported; one that cannot be exported (or whose folder is read-only)
+falls back to the plain jitted call. Nothing here raises for the cache's sake.
+Calls made under a trace (a wrapped function used inside another jitted one)
+always take the plain path.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib.util
+import inspect
+import os
+import re
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+
+FORMAT = b"sagjax-export-1"  # bump when the file layout or the key changes
+SUFFIX = ".jaxexport"
+
+_state: dict[str, Any] = {"folder": None}
+_lock = threading.Lock()
+# key -> jitted call of the deserialized computation, or None (plain path).
+_loaded: dict[str, Callable | None] = {}
+
+
+def set_folder(path: str | os.PathLike | None) -> bool:
+    """Keep exported computations in `path` (None: off, every call is plain).
+    Returns whether it is on: serialization needs the `flatbuffers` package."""
+    if path is not None and importlib.util.find_spec("flatbuffers") is None:
+        path = None
+    _state["folder"] = Path(path) if path is not None else None
+    return path is not None
+
+
+def folder() -> Path | None:
+    return _state["folder"]
+
+
+@functools.cache
+def _environment() -> str:
+    """Versions of everything whose code is traced, and the sagjax sources' hash."""
+    import equinox
+    import jaxlib
+    import lineax
+    import optimistix
+
+    h = hashlib.sha256()
+    for mod in (jax, jaxlib, equinox, lineax, optimistix):
+        h.update(f"{mod.__name__}={getattr(mod, '__version__', '?')};".encode())
+    root = Path(__file__).resolve().parent
+    for p in sorted(root.rglob("*.py")):
+        h.update(str(p.relative_to(root)).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def _aval(x) -> str:
+    a = jax.typeof(x)
+    return f"{a.dtype}{list(a.shape)}{'w' if getattr(a, 'weak_type', False) else ''}"
+
+
+def artifact_key(name: str, statics: dict, treedef, leaves) -> str:
+    """The hex key of one (function, static arguments, argument types, environment)."""
+    parts = [
+        FORMAT.decode(),
+        name,
+        repr(sorted(statics.items())),
+        str(treedef),
+        ",".join(_aval(x) for x in leaves),
+        f"x64={bool(jax.config.read('jax_enable_x64'))}",
+        f"backend={jax.default_backend()}",
+        _environment(),
+    ]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()
+
+
+def _read(path: Path, key: str):
+    """The deserialized `Exported` in `path`, or None if absent, corrupt or foreign."""
+    try:
+        blob = path.read_bytes()
+    except OSError:
+        return None
+    head = FORMAT + b" " + key.encode() + b"\n"
+    if not blob.startswith(head):
+        return None  # another format, another key (a copied or renamed file), truncated
+    try:
+        return jax.export.deserialize(bytearray(blob[len(head) :]))
+    except Exception:  # corrupt payload: re-export
+        return None
+
+
+def _write(path: Path, key: str, payload: bytes) -> None:
+    """Write atomically (a reader never sees half a file); an unwritable folder is no error."""
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_bytes(FORMAT + b" " + key.encode() + b"\n" + payload)
+        os.replace(tmp, path)
+    except OSError:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+
+
+def _matches(exported, leaves) -> bool:
+    """The artifact takes exactly these argument types (a last check on the key)."""
+    if len(exported.in_avals) != len(leaves):
+        return False
+    return all(
+        a.shape == jax.typeof(x).shape and a.dtype == jax.typeof(x).dtype
+        for a, x in zip(exported.in_avals, leaves, strict=True)
+    )
+
+
+def _unguaranteed_targets(message: str) -> list[str]:
+    """Custom-call targets that export's compatibility error names (none: another error)."""
+    if "custom calls whose targets have no compatibility guarantees" not in message:
+        return []
+    return sorted(set(re.findall(r"stablehlo\.custom_call @(\w+)\(", message)))
+
+
+class Exportable:
+    """A jitted function whose calls go through `jax.export` artifacts when a
+    folder is set (see the module docstring). Attributes of the jitted function
+    (`lower`, `_cache_size`, ...) are its own."""
+
+    def __init__(self, jitted: Callable, name: str, static_argnames: tuple[str, ...] = ()):
+        self._jitted = jitted
+        self._name = name
+        self._static = tuple(static_argnames)
+        self._signature = inspect.signature(jitted)
+        functools.update_wrapper(self, jitted)
+
+    def __getattr__(self, attr):
+        return getattr(self._jitted, attr)
+
+    def __call__(self, *args, **kwargs):
+        if _state["folder"] is None:
+            return self._jitted(*args, **kwargs)
+        bound = self._signature.bind(*args, **kwargs)
+        bound.apply_defaults()
+        statics = {k: v for k, v in bound.arguments.items() if k in self._static}
+        dynamic = {k: v for k, v in bound.arguments.items() if k not in self._static}
+        leaves, treedef = jax.tree.flatten(dynamic)
+        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return self._jitted(*args, **kwargs)  # inside another trace: inline as usual
+        key = artifact_key(self._name, statics, treedef, leaves)
+        call = _loaded.get(key, False)
+        if call is False:
+            call = self._load_or_export(key, statics, treedef, leaves)
+        if call is None:
+            return self._jitted(*args, **kwargs)
+        try:
+            return call(*leaves)
+        except Exception:  # e.g. an artifact XLA rejects: this key takes the plain path now
+            with _lock:
+                _loaded[key] = None
+            return self._jitted(*args, **kwargs)
+
+    def _load_or_export(self, key, statics, treedef, leaves):
+        path = _state["folder"] / f"{self._name}-{key[:40]}{SUFFIX}"
+        exported = _read(path, key)
+        if exported is not None and not _matches(exported, leaves):
+            exported = None
+        if exported is None:
+            exported, payload = self._export(statics, treedef, leaves)
+            if payload is not None:
+                _write(path, key, payload)
+        call = None if exported is None else jax.jit(exported.call)
+        with _lock:
+            _loaded[key] = call
+        return call
+
+    def _export(self, statics, treedef, leaves):
+        fn = self._jitted
+
+        def flat(*xs):
+            return fn(**statics, **jax.tree.unflatten(treedef, xs))
+
+        # Export refuses custom calls without a cross-version compatibility
+        # guarantee (LAPACK's QR in lineax, say). An artifact here is read only
+        # by the jaxlib that wrote it (its version is in the key), so that
+        # guarantee is not needed: allow the targets export names, and retry.
+        checks: list = []
+        for _ in range(4):
+            try:
+                exported = jax.export.export(jax.jit(flat), disabled_checks=checks)(*leaves)
+                break
+            except ValueError as e:
+                targets = _unguaranteed_targets(str(e))
+                if not targets:
+                    return None, None
+                checks += [jax.export.DisabledSafetyCheck.custom_call(t) for t in targets]
+            except Exception:  # not exportable (a host callback, say)
+                return None, None
+        else:
+            return None, None
+        try:
+            return exported, bytes(exported.serialize())
+        except Exception:  # an output type export cannot name: usable here, not saved
+            return exported, None
+
+
+def jit(fun: Callable | None = None, *, static_argnames: tuple[str, ...] = ()):
+    """`jax.jit` whose calls may go through exported artifacts: `@jit(static_argnames=...)`
+    on a module-level function, or `jit(f)`. Named by module and qualified name."""
+
+    def wrap(f):
+        name = f"{f.__module__.removeprefix('sagjax.')}.{f.__qualname__}"
+        return Exportable(jax.jit(f, static_argnames=static_argnames), name, static_argnames)
+
+    return wrap if fun is None else wrap(fun)
+
+
+def register_constant_node(example, serialized_name: str) -> None:
+    """Let `jax.export` name the pytree type of `example` in a serialized output.
+
+    Export serializes only built-in containers unless told how to write a
+    custom node's auxiliary data. For a type whose auxiliary data never varies
+    (an `eqx.Module` without static fields: `RefineOut`; optimistix's RESULTS
+    items) it is written as nothing and read back as `example`'s; any other
+    value refuses to serialize, and that function then takes the plain path.
+    """
+    nodetype, aux = jax.tree.structure(example).node_data()
+
+    def serialize(a) -> bytes:
+        if a != aux:
+            raise ValueError(f"{serialized_name}: auxiliary data differs from the registered one")
+        return b""
+
+    jax.export.register_pytree_node_serialization(
+        nodetype,
+        serialized_name=serialized_name,
+        serialize_auxdata=serialize,
+        deserialize_auxdata=lambda _: aux,
+    )
+
+
+def clear_memory() -> None:
+    """Forget the computations loaded in this process (tests; files stay)."""
+    with _lock:
+        _loaded.clear()
