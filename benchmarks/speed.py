@@ -29,6 +29,13 @@ JIT unless stated):
    process: (i) `--no-cache`, (ii) an empty `SAGJAX_CACHE_DIR` (fills it),
    (iii) the same, now filled, cache.
 
+`--cold-cli` runs only the issue's cold-start check and writes
+`speed_cold_cli.*`: N (`--reps`, default 7) interleaved pairs of fresh
+processes, `python -c "import jax, cv2, numpy"` (the floor) and `sagjax
+measure data/lab_thread/record.json` (default options) on a filled cache
+folder, medians and the per-pair ratio (target <= 2.5x); before them one run
+on the empty folder and one instrumented run with the time breakdown.
+
 Before timing, the 1-minute load average is checked; above 1.5 the script
 waits (up to 4 minutes) for it to drop and reports what it was.
 
@@ -380,6 +387,171 @@ def cold_cli(path: Path, tmp: Path) -> dict:
 
 
 # ----------------------------------------------------------------------------
+# Cold CLI against the import floor (`--cold-cli`): fresh processes, paired.
+
+FLOOR_CMD = [sys.executable, "-c", "import jax, cv2, numpy"]
+COLD_RECORD = Path(__file__).resolve().parents[1] / "data" / "lab_thread" / "record.json"
+COLD_TARGET_X = 2.5
+
+# One more cold run, instrumented: where the time of a filled-cache run goes
+# (import; JAX's tracing, lowering and XLA compilation or cache retrieval from
+# jax.monitoring; the rest of the measurement; interpreter exit is the wall
+# time the parent sees minus the child's own clock).
+_BREAKDOWN_CHILD = r"""
+import json, sys, time
+t0 = time.perf_counter()
+import jax
+spent = {}
+def on(event, seconds, **kw):
+    spent[event] = spent.get(event, 0.0) + seconds
+jax.monitoring.register_event_duration_secs_listener(on)
+from sagjax import cli
+t1 = time.perf_counter()
+import contextlib, io
+with contextlib.redirect_stdout(io.StringIO()):
+    rc = cli.main(["measure", sys.argv[1]])
+t2 = time.perf_counter()
+ev = lambda k: spent.get("/jax/" + k, 0.0)
+print(json.dumps({"rc": rc, "import_s": t1 - t0, "measure_s": t2 - t1,
+    "trace_s": ev("core/compile/jaxpr_trace_duration"),
+    "lower_s": ev("core/compile/jaxpr_to_mlir_module_duration"),
+    "xla_compile_or_cache_s": ev("core/compile/backend_compile_duration"),
+    "cache_retrieval_s": ev("compilation_cache/cache_retrieval_time_sec"),
+    "child_s": time.perf_counter() - t0}))
+"""
+
+
+def _fresh(cmd: list[str], env: dict) -> dict:
+    """Wall time of one fresh process (and its exit code). It runs in the
+    cache's parent folder: `python -m` puts the working folder first on
+    sys.path, which would shadow a `--pythonpath` checkout with this one."""
+    t0 = time.perf_counter()
+    cwd = Path(env["SAGJAX_CACHE_DIR"]).parent
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False, cwd=cwd)
+    out = {"wall_s": time.perf_counter() - t0, "returncode": p.returncode}
+    if p.returncode not in (0, 1):  # 1 is a refused record, still an answer
+        out["stderr"] = p.stderr[-2000:]
+    return out
+
+
+def _cli_env(cache: Path, pythonpath: str | None) -> dict:
+    env = dict(os.environ, SAGJAX_CACHE_DIR=str(cache), JAX_PLATFORMS="cpu")
+    if pythonpath:  # another checkout's sagjax (a before/after comparison)
+        env["PYTHONPATH"] = pythonpath
+    return env
+
+
+def cold_cli_paired(record: Path, reps: int, tmp: Path, pythonpath: str | None) -> dict:
+    """N interleaved pairs of (import floor, cold `sagjax measure RECORD`) on a
+    filled cache, each in a fresh process; the order inside a pair alternates
+    so that a drift in load favours neither. Before them: one run on an empty
+    cache folder (it fills it) and one instrumented run (the breakdown)."""
+    cache = tmp / "cold_cache"
+    env = _cli_env(cache, pythonpath)
+    cli = [*sagjax_cli(), "measure", str(record)]
+    if pythonpath:
+        cli = [sys.executable, "-m", "sagjax.cli", "measure", str(record)]
+    res: dict = {"record": str(record), "reps": reps, "cli_cmd": " ".join(cli),
+                 "floor_cmd": " ".join(FLOOR_CMD[:2]) + ' "' + FLOOR_CMD[2] + '"',
+                 "pythonpath": pythonpath, "load_1min_start": os.getloadavg()[0]}  # fmt: skip
+    res["empty_cache"] = _fresh(cli, env)
+    files = [f for f in cache.rglob("*") if f.is_file()]
+    res["empty_cache"] |= {
+        "cache_files": len(files),
+        "cache_mb": sum(f.stat().st_size for f in files) / 2**20,
+        "exported_files": sum(1 for f in files if f.parent.name == "exported"),
+    }
+    t0 = time.perf_counter()
+    p = subprocess.run(
+        [sys.executable, "-c", _BREAKDOWN_CHILD, str(record)],
+        capture_output=True, text=True, env=env, check=False, cwd=tmp,
+    )  # fmt: skip
+    wall = time.perf_counter() - t0
+    try:
+        bd = json.loads(p.stdout.strip().splitlines()[-1])
+        bd |= {"wall_s": wall, "start_and_exit_s": wall - bd["child_s"]}
+    except (ValueError, IndexError):
+        bd = {"error": p.stderr[-2000:]}
+    res["breakdown_filled"] = bd
+    pairs = []
+    for i in range(reps):
+        order = ("floor", "cli") if i % 2 == 0 else ("cli", "floor")
+        row = {"load_1min": os.getloadavg()[0]}
+        for what in order:
+            row[what] = _fresh(FLOOR_CMD if what == "floor" else cli, env)
+        pairs.append(row)
+        print(f"  pair {i + 1}/{reps}: floor {row['floor']['wall_s']:.2f} s, cli "
+              f"{row['cli']['wall_s']:.2f} s, load {row['load_1min']:.2f}", flush=True)  # fmt: skip
+    res["pairs"] = pairs
+    fl = [r["floor"]["wall_s"] for r in pairs]
+    cl = [r["cli"]["wall_s"] for r in pairs]
+    ratios = [c / f for c, f in zip(cl, fl, strict=True)]
+    q = statistics.quantiles(ratios, n=4) if len(ratios) > 1 else [ratios[0]] * 3
+    res |= {
+        "floor_median_s": med(fl),
+        "cli_median_s": med(cl),
+        "ratio_of_medians": med(cl) / med(fl),
+        "pair_ratio_median": med(ratios),
+        "pair_ratio_p25": q[0],
+        "pair_ratio_p75": q[2],
+        "cli_returncodes": sorted({r["cli"]["returncode"] for r in pairs}),
+        "load_1min_end": os.getloadavg()[0],
+        "load_1min_median": med([r["load_1min"] for r in pairs]),
+    }
+    res["pass"] = res["pair_ratio_median"] <= COLD_TARGET_X
+    return res
+
+
+def cold_markdown(res: dict) -> str:
+    e, bd = res["empty_cache"], res["breakdown_filled"]
+    L = [
+        f"Record `{Path(res['record']).relative_to(COLD_RECORD.parents[2])}` with default options "
+        f"(`{' '.join(res['cli_cmd'].split()[-2:])}`, uncertainty linear); every run a fresh "
+        "process with `SAGJAX_CACHE_DIR` set to one throwaway folder"
+        + (f"; sagjax from `PYTHONPATH={res['pythonpath']}`" if res["pythonpath"] else "")
+        + f". Load (1-min) {res['load_1min_start']:.2f} at start, median "
+        f"{res['load_1min_median']:.2f} over the pairs, {res['load_1min_end']:.2f} at the end.\n",
+        f"## Cold CLI against the import floor (paired, {res['reps']} rounds)\n",
+        "| what | median s |",
+        "|---|---|",
+        f"| `{res['floor_cmd']}` (floor) | {res['floor_median_s']:.2f} |",
+        f"| `sagjax measure RECORD`, cache filled | {res['cli_median_s']:.2f} |",
+        f"\nPer-pair ratio cli / floor: median **{res['pair_ratio_median']:.2f} x** (quartiles "
+        f"{res['pair_ratio_p25']:.2f}-{res['pair_ratio_p75']:.2f}); ratio of the medians "
+        f"{res['ratio_of_medians']:.2f} x. Target <= {COLD_TARGET_X} x: "
+        f"**{'PASS' if res['pass'] else 'FAIL'}**. Exit codes {res['cli_returncodes']}.\n",
+        "| round | load | floor s | cli s | ratio |",
+        "|---|---|---|---|---|",
+    ]
+    for i, r in enumerate(res["pairs"]):
+        f, c = r["floor"]["wall_s"], r["cli"]["wall_s"]
+        L.append(f"| {i + 1} | {r['load_1min']:.2f} | {f:.2f} | {c:.2f} | {c / f:.2f} |")
+    L.append(
+        f"\nEmpty cache folder (first run, fills it): {e['wall_s']:.2f} s, exit {e['returncode']}, "
+        f"{e['cache_files']} files ({e['exported_files']} exported computations), "
+        f"{e['cache_mb']:.1f} MB.\n"
+    )
+    L.append("## Where a filled-cache run goes (one instrumented run)\n")
+    if "error" in bd:
+        L.append(f"error: {bd['error'][-500:]}")
+    else:
+        rest = bd["measure_s"] - bd["trace_s"] - bd["lower_s"] - bd["xla_compile_or_cache_s"]
+        L += [
+            "| part | s |",
+            "|---|---|",
+            f"| interpreter start + exit | {bd['start_and_exit_s']:.2f} |",
+            f"| `import sagjax.cli` (jax, equinox, optimistix, cv2, ...) | {bd['import_s']:.2f} |",
+            f"| JAX tracing | {bd['trace_s']:.2f} |",
+            f"| lowering to MLIR | {bd['lower_s']:.2f} |",
+            f"| XLA compilation or persistent-cache load (of which retrieval "
+            f"{bd['cache_retrieval_s']:.2f}) | {bd['xla_compile_or_cache_s']:.2f} |",
+            f"| the rest of the measurement (image, filters, solvers running, Python) | {rest:.2f} |",
+            f"| wall | {bd['wall_s']:.2f} |",
+        ]
+    return "\n".join(L) + "\n"
+
+
+# ----------------------------------------------------------------------------
 # Report.
 
 
@@ -503,7 +675,32 @@ def targets(res: dict) -> list[dict]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="image_scale 0.35, 1 repetition")
+    ap.add_argument(
+        "--cold-cli",
+        action="store_true",
+        help="only: cold `sagjax measure` of the lab sample against the import floor, paired "
+        "(writes speed_cold_cli.*)",
+    )
+    ap.add_argument("--reps", type=int, default=7, help="--cold-cli pairs (default 7)")
+    ap.add_argument("--record", type=Path, default=COLD_RECORD, help="--cold-cli record")
+    ap.add_argument(
+        "--pythonpath",
+        default=None,
+        help="--cold-cli: run another checkout's sagjax (before/after)",
+    )
     args = ap.parse_args(argv)
+    if args.cold_cli:
+        with tempfile.TemporaryDirectory(prefix="sagjax_cold_") as tmp_s:
+            res = cold_cli_paired(args.record.resolve(), args.reps, Path(tmp_s), args.pythonpath)
+        md = cold_markdown(res)
+        print("\n" + md)
+        name = "speed_cold_cli" + ("_pythonpath" if args.pythonpath else "")
+        rerun = "python benchmarks/speed.py --cold-cli" + (
+            f" --pythonpath {args.pythonpath}" if args.pythonpath else ""
+        )
+        pj, pm = write_results(name, res, md, rerun=rerun)
+        print(f"wrote {pj} and {pm}")
+        return 0
     scale = 0.35 if args.quick else 1.0
     n, warm = (1, 1) if args.quick else (5, 2)
     mcmc_opts = {"n_steps": 300, "burn": 100} if args.quick else None

@@ -180,13 +180,20 @@ class Exportable:
             return self._jitted(*args, **kwargs)
         try:
             return call(*leaves)
-        except Exception:  # e.g. an artifact XLA rejects: this key takes the plain path now
-            with _lock:
+        except Exception:  # e.g. an artifact XLA rejects: this key takes the plain path now,
+            with _lock:  # and the next process exports it afresh
                 _loaded[key] = None
+            try:
+                self._path(key).unlink(missing_ok=True)
+            except OSError:
+                pass
             return self._jitted(*args, **kwargs)
 
+    def _path(self, key: str) -> Path:
+        return _state["folder"] / f"{self._name}-{key[:40]}{SUFFIX}"
+
     def _load_or_export(self, key, statics, treedef, leaves):
-        path = _state["folder"] / f"{self._name}-{key[:40]}{SUFFIX}"
+        path = self._path(key)
         exported = _read(path, key)
         if exported is not None and not _matches(exported, leaves):
             exported = None
@@ -234,7 +241,7 @@ def jit(fun: Callable | None = None, *, static_argnames: tuple[str, ...] = ()):
     on a module-level function, or `jit(f)`. Named by module and qualified name."""
 
     def wrap(f):
-        name = f"{f.__module__.removeprefix('sagjax.')}.{f.__qualname__}"
+        name = re.sub(r"[^\w.]", "_", f"{f.__module__.removeprefix('sagjax.')}.{f.__qualname__}")
         return Exportable(jax.jit(f, static_argnames=static_argnames), name, static_argnames)
 
     return wrap if fun is None else wrap(fun)
@@ -262,6 +269,18 @@ def register_constant_node(example, serialized_name: str) -> None:
         serialize_auxdata=serialize,
         deserialize_auxdata=lambda _: aux,
     )
+
+
+def to_device(x):
+    """`jnp.asarray(x)` (same dtype, same weak type) without an XLA compilation.
+
+    For a NumPy array or scalar, `jnp.asarray` runs a tiny jitted identity
+    that is compiled once per shape and dtype in every process (~25 ms each,
+    ~20 of them in one measurement, too small for the persistent cache);
+    `jax.device_put` copies the buffer with no computation. For eager call
+    sites only (under a trace `jnp.asarray` is what inlines).
+    """
+    return jax.device_put(x)
 
 
 def clear_memory() -> None:

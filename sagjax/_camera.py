@@ -25,6 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from . import _aot
+
 __all__ = [
     "Camera",
     "CameraError",
@@ -235,7 +237,7 @@ def camera_from_dict(d: dict[str, Any], where: str = "camera") -> Camera:
         raise CameraError(f"{where}: 'dist' entries must be numbers, got {dist!r}.") from None
     if not np.all(np.isfinite(dist_arr)):
         raise CameraError(f"{where}: 'dist' entries must be finite, got {dist!r}.")
-    f = lambda v: jnp.asarray(np.asarray(v, np.float64))  # noqa: E731  (f64 under x64)
+    f = lambda v: _aot.to_device(np.asarray(v, np.float64))  # noqa: E731  (f64 under x64)
     return Camera(f(fx), f(fy), f(cx), f(cy), f(dist_arr), int(w), int(h))
 
 

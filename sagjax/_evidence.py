@@ -32,6 +32,8 @@ import cv2
 import jax.numpy as jnp
 import numpy as np
 
+from . import _aot
+
 TILE_PX = 64
 _APRON = 1
 _EDGE_WEIGHT = 2.0
@@ -157,7 +159,7 @@ class TiledMap:
     n_used: int
 
     def arrays(self):
-        return jnp.asarray(self.index), jnp.asarray(self.tiles)
+        return _aot.to_device(self.index), _aot.to_device(self.tiles)
 
     def lookup_int(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """Values at integer pixels (NumPy); 0 outside the image or stored tiles."""

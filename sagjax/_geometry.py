@@ -17,7 +17,6 @@ sag/span ratio, converted to k by `k_from_sag_ratio`.
 
 from __future__ import annotations
 
-from functools import partial
 from typing import Literal
 
 import jax
@@ -126,7 +125,7 @@ def k_from_sag_ratio(model: Model, ratio: np.ndarray, q: float) -> np.ndarray:
     ratio = np.asarray(ratio, dtype=np.float64)
     if model == "parabola":
         return 8.0 * ratio
-    return np.asarray(_catenary_k_newton(jnp.asarray(ratio), q), np.float64)
+    return np.asarray(_catenary_k_newton(_aot.to_device(ratio), q), np.float64)
 
 
 # ----------------------------------------------------------------------------

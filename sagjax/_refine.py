@@ -140,7 +140,9 @@ def _saturation(values: np.ndarray) -> float:
 
 
 def dense_maps(response: np.ndarray, scale: float) -> Maps:
-    return Maps(jnp.asarray(response), float(scale), None, None, jnp.asarray(_saturation(response)))
+    return Maps(
+        _aot.to_device(response), float(scale), None, None, _aot.to_device(_saturation(response))
+    )
 
 
 def tiled_maps(tm: ev.TiledMap) -> Maps:
@@ -207,7 +209,7 @@ class RefineOut(eqx.Module):
 # `refine` and `polish` return these: tell `jax.export` how to name them.
 _aot.register_constant_node(optx.RESULTS.successful, "optimistix.RESULTS")
 _aot.register_constant_node(
-    RefineOut(*(jnp.zeros(()),) * 5, result=optx.RESULTS.successful), "sagjax.RefineOut"
+    RefineOut(*(np.zeros(()),) * 5, result=optx.RESULTS.successful), "sagjax.RefineOut"
 )
 
 
@@ -461,8 +463,8 @@ def _locate(loc: Maps, pts, normals, offs, prof, j) -> np.ndarray:
     pad = MAX_STATIONS - m
     _, lprof = station_profiles(
         loc,
-        jnp.asarray(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
-        jnp.asarray(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
+        _aot.to_device(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
+        _aot.to_device(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
         len(offs),
     )
     lprof = np.asarray(lprof)[:m]
@@ -489,8 +491,8 @@ def analyse_stations(
     pad = MAX_STATIONS - m
     offs, prof = station_profiles(
         maps,
-        jnp.asarray(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
-        jnp.asarray(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
+        _aot.to_device(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
+        _aot.to_device(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
         n_off,
     )
     offs, prof = np.asarray(offs), np.asarray(prof)[:m]
@@ -590,8 +592,8 @@ def segment_snr(maps: Maps, curve_px: np.ndarray, reach_px: float, image_shape=N
     pad = MAX_STATIONS - len(pts)
     offs, prof = station_profiles(
         maps,
-        jnp.asarray(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
-        jnp.asarray(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
+        _aot.to_device(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
+        _aot.to_device(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
         n_off,
     )
     offs, prof = np.asarray(offs), np.asarray(prof)[: len(pts)]
@@ -837,20 +839,21 @@ class _Problem:
 
     @property
     def sigma(self):
-        return jnp.asarray(self.click_sigma_px, jnp.float64)
+        return _aot.to_device(np.float64(self.click_sigma_px))
 
     @property
     def k_per_px(self) -> float:
         return 8.0 / max(self.chord_px, 1.0)
 
     def with_ends(self, ends_px) -> Span:
-        return eqx.tree_at(lambda s: s.ends_px, self.span, jnp.asarray(ends_px, jnp.float64))
+        ends = _aot.to_device(np.asarray(ends_px, np.float64))
+        return eqx.tree_at(lambda s: s.ends_px, self.span, ends)
 
     def curve(self, k, ends_px, n: int | None = None) -> np.ndarray:
         # k as a float64 array whether it comes as a Python float or from a
         # solver: a weak-typed scalar is another signature (another trace,
         # another compiled computation) for the same numbers.
-        k = jnp.asarray(k, jnp.float64)
+        k = _aot.to_device(np.float64(k))
         return np.asarray(
             span_curve(self.model, self.camera, self.with_ends(ends_px), k, n or self.n)
         )
@@ -865,7 +868,7 @@ class _Problem:
             self.span.ends_px,
             self.sigma,
             self.k_per_px,
-            jnp.asarray(sigma_map_px, jnp.float64),
+            _aot.to_device(np.float64(sigma_map_px)),
             n_pts,
         )
         self.iterations.append(int(out.steps))
@@ -966,7 +969,7 @@ def _polish_on_wire(p: _Problem, fine: Maps, k, ends_px, width_px: float):
     (k, ends, curve, stations, info); the polish is kept unless it clearly
     loses evidence or leaves the click bound."""
     curve = p.curve(k, ends_px)
-    J_before = float(_fitness_jit(fine, jnp.asarray(curve)))
+    J_before = float(_fitness_jit(fine, _aot.to_device(curve)))
     stations = analyse_stations(fine, curve, width_px=width_px, loc=p.loc)
     info = {"applied": False}
     if stations.supported.sum() < 10:
@@ -975,7 +978,7 @@ def _polish_on_wire(p: _Problem, fine: Maps, k, ends_px, width_px: float):
     sig = max(float(stations.residual_rms_px), 0.05)
     # Strong float64 k: the second pass feeds polish's own output back, so
     # both passes then share one signature (one computation, not two).
-    k_p, e_p = jnp.asarray(k, jnp.float64), jnp.asarray(ends_px)
+    k_p, e_p = _aot.to_device(np.float64(k)), _aot.to_device(np.asarray(ends_px))
     for _ in range(2):
         k_p, e_p, r, steps, res = polish(
             p.model,
@@ -984,11 +987,11 @@ def _polish_on_wire(p: _Problem, fine: Maps, k, ends_px, width_px: float):
             k_p,
             p.span.ends_px,
             p.sigma,
-            jnp.asarray(tw),
-            jnp.asarray(wp),
-            jnp.asarray(nr),
-            jnp.asarray(w),
-            jnp.asarray(sig),
+            _aot.to_device(tw),
+            _aot.to_device(wp),
+            _aot.to_device(nr),
+            _aot.to_device(w),
+            _aot.to_device(sig),
         )
         rw = np.asarray(r)[: len(w)] * sig
         used = w > 0
@@ -1121,10 +1124,10 @@ def fit_refine(
     inside `jax.enable_x64(True)`."""
     H, W = gray.shape
     span = Span(
-        jnp.asarray(ends_px, jnp.float64),
-        jnp.asarray(ranges_m, jnp.float64),
-        jnp.asarray(roll_deg, jnp.float64),
-        jnp.asarray(pitch_deg, jnp.float64),
+        _aot.to_device(np.asarray(ends_px, np.float64)),
+        _aot.to_device(np.asarray(ranges_m, np.float64)),
+        _aot.to_device(np.float64(roll_deg)),
+        _aot.to_device(np.float64(pitch_deg)),
     )
     summ = span_summary(
         model, camera, span.ends_px, span.ranges_m, 0.0, span.roll_deg, span.pitch_deg
@@ -1135,7 +1138,7 @@ def fit_refine(
         gray=gray,
         span=span,
         click_sigma_px=float(click_sigma_px),
-        q=float(summ["height_difference_m"] / summ["span_m"]),
+        q=float(summ["height_difference_m"]) / float(summ["span_m"]),
         chord_px=float(np.linalg.norm(np.asarray(ends_px)[1] - np.asarray(ends_px)[0])),
         n=n_samples_for(W, H),
     )

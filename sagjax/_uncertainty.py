@@ -29,7 +29,6 @@ number of independent ones they are worth.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from functools import partial
 
 import equinox as eqx
 import jax
@@ -203,13 +202,13 @@ def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
     problem = Problem(
         model=fit.model,
         camera=camera,
-        prior_mean=jnp.asarray(mean),
+        prior_mean=_aot.to_device(mean),
         prior_std=jnp.asarray(std),
         t_wire=jnp.asarray(t),
         wire_px=jnp.asarray(wire),
         normals=jnp.asarray(normals),
         weights=jnp.asarray(weights),
-        bias_basis=jnp.asarray(bias_basis(t, weights)),
+        bias_basis=_aot.to_device(bias_basis(t, weights)),
         wire_sigma_px=jnp.asarray(1.0),
     )
     theta0 = mean.copy()
@@ -270,7 +269,7 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
     problem, theta0 = build_problem(fit, rec, camera)
     std = np.asarray(problem.prior_std)
     free_idx = np.flatnonzero(std > 0)
-    fi = jnp.asarray(free_idx)
+    fi = _aot.to_device(free_idx)
     m_pad = int(problem.wire_px.shape[0])
     real = np.asarray(problem.weights) > 0
     m = int(real.sum())
@@ -341,7 +340,7 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
             th = theta_np.copy()
             th[free_idx] += s * step
             probes.append(th)
-        vals = np.asarray(_sag_batch(problem, jnp.asarray(np.stack(probes))))
+        vals = np.asarray(_sag_batch(problem, _aot.to_device(np.stack(probes))))
         dev = max(abs(vals[0] - (sag - 2 * u)), abs(vals[1] - (sag + 2 * u))) / u
     else:
         dev = 0.0
@@ -460,7 +459,7 @@ def run_mcmc(
 
     problem, free_idx = lin.problem, lin.free_idx
     theta_full = jnp.asarray(lin.theta)
-    fi = jnp.asarray(free_idx)
+    fi = _aot.to_device(free_idx)
     ndim = len(free_idx)
     n_walkers = n_walkers or max(2 * ndim + 2, 32)
 
@@ -674,7 +673,7 @@ def propagate_linear(lin: Linear, jac_theta: np.ndarray, units) -> tuple[np.ndar
     wire rows included, unsorted.
     """
     problem, free_idx = lin.problem, lin.free_idx
-    fi = jnp.asarray(free_idx)
+    fi = _aot.to_device(free_idx)
     J, _, _, _ = _jacobians(problem, jnp.asarray(lin.theta), fi, len(free_idx))
     J = np.asarray(J)
     A = lin.cov @ J.T  # d theta* / d (whitened residual), as in linear_budget
