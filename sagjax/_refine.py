@@ -147,7 +147,7 @@ def dense_maps(response: np.ndarray, scale: float) -> Maps:
 
 def tiled_maps(tm: ev.TiledMap) -> Maps:
     index, tiles = tm.arrays()
-    return Maps(None, 1.0, index, tiles, jnp.asarray(_saturation(tm.tiles[1 : tm.n_used + 1])))
+    return Maps(None, 1.0, index, tiles, _aot.to_device(_saturation(tm.tiles[1 : tm.n_used + 1])))
 
 
 def curve_fitness(maps: Maps, pts_px: jax.Array) -> jax.Array:
@@ -864,7 +864,7 @@ class _Problem:
             self.camera,
             self.with_ends(ends_seed),
             maps,
-            jnp.asarray(k_seed),
+            _aot.to_device(k_seed),
             self.span.ends_px,
             self.sigma,
             self.k_per_px,
@@ -905,7 +905,7 @@ def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
     ratios = GRID_RATIO if grid_ratio is None else np.asarray(grid_ratio)
     k_grid = k_from_sag_ratio(p.model, ratios, p.q)
     n_coarse = n_samples_for(int(W / f), int(H / f), COARSE_SPACING_PX)
-    J = np.asarray(grid_fitness(p.model, p.camera, p.span, coarse, jnp.asarray(k_grid), n_coarse))
+    J = np.asarray(grid_fitness(p.model, p.camera, p.span, coarse, _aot.to_device(k_grid), n_coarse))
     best = int(np.argmax(J))
     # Rivals must differ by more than ~3 reduced pixels at mid-span.
     rival_idx, rival = _rival_peak(ratios, J, best, 3.0 * f / max(p.chord_px, 1.0))
@@ -1001,7 +1001,7 @@ def _polish_on_wire(p: _Problem, fine: Maps, k, ends_px, width_px: float):
     p.iterations.append(int(steps))
     p.codes.append(_result_name(res))
     p_curve = p.curve(k_p, e_p)
-    J_p = float(_fitness_jit(fine, jnp.asarray(p_curve)))
+    J_p = float(_fitness_jit(fine, _aot.to_device(p_curve)))
     clicked = np.asarray(p.span.ends_px)
     bound_ok = bool(
         np.all(np.abs(np.asarray(e_p) - clicked) <= END_BOUND_SIGMAS * p.click_sigma_px)
@@ -1037,7 +1037,7 @@ def _sweep_seeds(p: _Problem, fine: Maps, k0: float, ends_px, reach_px: float) -
     ks = k_from_sag_ratio(p.model, ratios, p.q)
     n_fine = n_samples_for(p.gray.shape[1], p.gray.shape[0], FINE_SPACING_PX)
     J = np.asarray(
-        grid_fitness(p.model, p.camera, p.with_ends(ends_px), fine, jnp.asarray(ks), n_fine)
+        grid_fitness(p.model, p.camera, p.with_ends(ends_px), fine, _aot.to_device(ks), n_fine)
     )
     peaks = _local_maxima(np.concatenate([[-np.inf], J, [-np.inf]])) - 1
     peaks = peaks[J[peaks] >= HYP_MIN_SHARE * max(J.max(), 1e-12)]
@@ -1053,7 +1053,7 @@ def _hypothesis(p: _Problem, fine: Maps, k, ends_px, source: str) -> Hypothesis:
         span_summary(
             p.model,
             p.camera,
-            jnp.asarray(ends),
+            _aot.to_device(ends),
             p.span.ranges_m,
             k,
             p.span.roll_deg,

@@ -49,7 +49,9 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | No
     # process then neither traces nor lowers what an earlier one did.
     _aot.set_folder(path / "exported")
     jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.05)
+    # Every computation, eager ops included: a tiny one compiles in ~10-20 ms,
+    # reads back in a few, and a cold measurement has ~20 of them.
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path
 
