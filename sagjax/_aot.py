@@ -20,8 +20,12 @@ is looked up under a key of everything that can change the computation:
   every sagjax source file (a changed line anywhere makes every artifact stale).
 
 A missing, corrupt, truncated or foreign artifact (its embedded key differs)
-is re-exported; one that cannot be exported (or whose folder is read-only)
-falls back to the plain jitted call. Nothing here raises for the cache's sake.
+is re-exported; a function that cannot be exported falls back to the plain
+jitted call, and an unwritable folder only means nothing is saved. A loaded
+artifact that fails when called is deleted and the call made plain. Nothing
+here raises for the cache's sake. Old artifacts (another jax, edited
+sources) are not pruned: they are never read again, delete the folder to
+reclaim the space.
 Calls made under a trace (a wrapped function used inside another jitted one)
 always take the plain path.
 """
@@ -254,7 +258,8 @@ def register_constant_node(example, serialized_name: str) -> None:
     custom node's auxiliary data. For a type whose auxiliary data never varies
     (an `eqx.Module` without static fields: `RefineOut`; optimistix's RESULTS
     items) it is written as nothing and read back as `example`'s; any other
-    value refuses to serialize, and that function then takes the plain path.
+    value refuses to serialize, and that computation is then used in this
+    process only, not saved.
     """
     nodetype, aux = jax.tree.structure(example).node_data()
 
@@ -274,9 +279,9 @@ def register_constant_node(example, serialized_name: str) -> None:
 def to_device(x):
     """`jnp.asarray(x)` (same dtype, same weak type) without an XLA compilation.
 
-    For a NumPy array or scalar, `jnp.asarray` runs a tiny jitted identity
-    that is compiled once per shape and dtype in every process (~25 ms each,
-    ~20 of them in one measurement, too small for the persistent cache);
+    For a NumPy array or scalar, `jnp.asarray` runs a tiny jitted identity,
+    lowered and compiled (or read from the persistent cache) once per shape
+    and dtype in every process, ~20 of them in one measurement;
     `jax.device_put` copies the buffer with no computation. For eager call
     sites only (under a trace `jnp.asarray` is what inlines).
     """
