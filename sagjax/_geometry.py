@@ -17,7 +17,6 @@ sag/span ratio, converted to k by `k_from_sag_ratio`.
 
 from __future__ import annotations
 
-from functools import partial
 from typing import Literal
 
 import jax
@@ -25,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from . import _aot
 from ._camera import Camera, backproject_cam, project_cam
 
 Model = Literal["parabola", "catenary"]
@@ -97,7 +97,7 @@ def _catenary_ratio_and_slope(k, q):
     return jax.vmap(jax.value_and_grad(lambda kk: sag_ratio("catenary", q, kk)))(k)
 
 
-@jax.jit
+@_aot.jit
 def _catenary_k_newton(ratio, q):
     """Newton on sag_ratio(k) = ratio from k = 8 ratio (the parabola's), all
     ratios at once, until every step is < 1e-13 (at most 30 steps): one XLA
@@ -125,7 +125,7 @@ def k_from_sag_ratio(model: Model, ratio: np.ndarray, q: float) -> np.ndarray:
     ratio = np.asarray(ratio, dtype=np.float64)
     if model == "parabola":
         return 8.0 * ratio
-    return np.asarray(_catenary_k_newton(jnp.asarray(ratio), q), np.float64)
+    return np.asarray(_catenary_k_newton(_aot.to_device(ratio), q), np.float64)
 
 
 # ----------------------------------------------------------------------------
@@ -180,7 +180,7 @@ def image_curve_px(
     return project_cam(camera, pts_cam)
 
 
-@partial(jax.jit, static_argnames=("model",))
+@_aot.jit(static_argnames=("model",))
 def span_summary(
     model: Model,
     camera: Camera,

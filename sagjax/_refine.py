@@ -52,6 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from . import _aot
 from . import _evidence as ev
 from . import _lineprofile as lp
 from . import _result as R
@@ -149,12 +150,14 @@ def _saturation(values: np.ndarray) -> float:
 
 
 def dense_maps(response: np.ndarray, scale: float) -> Maps:
-    return Maps(jnp.asarray(response), float(scale), None, None, jnp.asarray(_saturation(response)))
+    return Maps(
+        _aot.to_device(response), float(scale), None, None, _aot.to_device(_saturation(response))
+    )
 
 
 def tiled_maps(tm: ev.TiledMap) -> Maps:
     index, tiles = tm.arrays()
-    return Maps(None, 1.0, index, tiles, jnp.asarray(_saturation(tm.tiles[1 : tm.n_used + 1])))
+    return Maps(None, 1.0, index, tiles, _aot.to_device(_saturation(tm.tiles[1 : tm.n_used + 1])))
 
 
 def curve_fitness(maps: Maps, pts_px: jax.Array) -> jax.Array:
@@ -165,7 +168,7 @@ def curve_fitness(maps: Maps, pts_px: jax.Array) -> jax.Array:
     return jnp.sum(vals * w) / jnp.maximum(jnp.sum(w), 1e-9)
 
 
-_fitness_jit = jax.jit(curve_fitness)
+_fitness_jit = _aot.jit(curve_fitness)
 
 
 class Span(eqx.Module):
@@ -177,7 +180,7 @@ class Span(eqx.Module):
     pitch_deg: jax.Array
 
 
-@partial(jax.jit, static_argnames=("model", "n"))
+@_aot.jit(static_argnames=("model", "n"))
 def span_curve(model: str, camera: Camera, span: Span, k, n: int):
     t = jnp.linspace(0.0, 1.0, n)
     return image_curve_px(
@@ -188,7 +191,7 @@ def span_curve(model: str, camera: Camera, span: Span, k, n: int):
 GRID_BATCH = 64  # curves per lax.map batch in the grid
 
 
-@partial(jax.jit, static_argnames=("model", "n"))
+@_aot.jit(static_argnames=("model", "n"))
 def grid_fitness(model: str, camera: Camera, span: Span, maps: Maps, k_values, n: int):
     """Fitness of each k with the ends as given (vectorised over k in batches:
     a single vmap over all ~300 curves streams ~100 MB of float64
@@ -213,7 +216,14 @@ class RefineOut(eqx.Module):
     result: optx.RESULTS
 
 
-@partial(jax.jit, static_argnames=("model", "n", "max_steps"))
+# `refine` and `polish` return these: tell `jax.export` how to name them.
+_aot.register_constant_node(optx.RESULTS.successful, "optimistix.RESULTS")
+_aot.register_constant_node(
+    RefineOut(*(np.zeros(()),) * 5, result=optx.RESULTS.successful), "sagjax.RefineOut"
+)
+
+
+@_aot.jit(static_argnames=("model", "n", "max_steps"))
 def refine(
     model: str,
     camera: Camera,
@@ -285,7 +295,7 @@ def refine(
 # Stations: the wire across the fitted curve.
 
 
-@partial(jax.jit, static_argnames=("n_offsets",))
+@_aot.jit(static_argnames=("n_offsets",))
 def station_profiles(maps: Maps, pts_px, normals, n_offsets: int):
     offs = jnp.linspace(-PROFILE_HALF_PX, PROFILE_HALF_PX, n_offsets)
     q = pts_px[:, None, :] + offs[None, :, None] * normals[:, None, :]
@@ -463,8 +473,8 @@ def _locate(loc: Maps, pts, normals, offs, prof, j) -> np.ndarray:
     pad = MAX_STATIONS - m
     _, lprof = station_profiles(
         loc,
-        jnp.asarray(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
-        jnp.asarray(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
+        _aot.to_device(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
+        _aot.to_device(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
         len(offs),
     )
     lprof = np.asarray(lprof)[:m]
@@ -491,8 +501,8 @@ def analyse_stations(
     pad = MAX_STATIONS - m
     offs, prof = station_profiles(
         maps,
-        jnp.asarray(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
-        jnp.asarray(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
+        _aot.to_device(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
+        _aot.to_device(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
         n_off,
     )
     offs, prof = np.asarray(offs), np.asarray(prof)[:m]
@@ -592,8 +602,8 @@ def segment_snr(maps: Maps, curve_px: np.ndarray, reach_px: float, image_shape=N
     pad = MAX_STATIONS - len(pts)
     offs, prof = station_profiles(
         maps,
-        jnp.asarray(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
-        jnp.asarray(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
+        _aot.to_device(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
+        _aot.to_device(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
         n_off,
     )
     offs, prof = np.asarray(offs), np.asarray(prof)[: len(pts)]
@@ -692,7 +702,7 @@ def wire_points(stations: StationReport, max_n: int = MAX_STATIONS):
     return t, pts, nrm, w
 
 
-@partial(jax.jit, static_argnames=("model",))
+@_aot.jit(static_argnames=("model",))
 def polish(
     model: str,
     camera: Camera,
@@ -839,16 +849,21 @@ class _Problem:
 
     @property
     def sigma(self):
-        return jnp.asarray(self.click_sigma_px, jnp.float64)
+        return _aot.to_device(np.float64(self.click_sigma_px))
 
     @property
     def k_per_px(self) -> float:
         return 8.0 / max(self.chord_px, 1.0)
 
     def with_ends(self, ends_px) -> Span:
-        return eqx.tree_at(lambda s: s.ends_px, self.span, jnp.asarray(ends_px, jnp.float64))
+        ends = _aot.to_device(np.asarray(ends_px, np.float64))
+        return eqx.tree_at(lambda s: s.ends_px, self.span, ends)
 
     def curve(self, k, ends_px, n: int | None = None) -> np.ndarray:
+        # k as a float64 array whether it comes as a Python float or from a
+        # solver: a weak-typed scalar is another signature (another trace,
+        # another compiled computation) for the same numbers.
+        k = _aot.to_device(np.float64(k))
         return np.asarray(
             span_curve(self.model, self.camera, self.with_ends(ends_px), k, n or self.n)
         )
@@ -859,11 +874,11 @@ class _Problem:
             self.camera,
             self.with_ends(ends_seed),
             maps,
-            jnp.asarray(k_seed),
+            _aot.to_device(k_seed),
             self.span.ends_px,
             self.sigma,
             self.k_per_px,
-            jnp.asarray(sigma_map_px, jnp.float64),
+            _aot.to_device(np.float64(sigma_map_px)),
             n_pts,
         )
         self.iterations.append(int(out.steps))
@@ -900,7 +915,7 @@ def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
     ratios = GRID_RATIO if grid_ratio is None else np.asarray(grid_ratio)
     k_grid = k_from_sag_ratio(p.model, ratios, p.q)
     n_coarse = n_samples_for(int(W / f), int(H / f), COARSE_SPACING_PX)
-    J = np.asarray(grid_fitness(p.model, p.camera, p.span, coarse, jnp.asarray(k_grid), n_coarse))
+    J = np.asarray(grid_fitness(p.model, p.camera, p.span, coarse, _aot.to_device(k_grid), n_coarse))
     best = int(np.argmax(J))
     # Rivals must differ by more than ~3 reduced pixels at mid-span.
     rival_idx, rival = _rival_peak(ratios, J, best, 3.0 * f / max(p.chord_px, 1.0))
@@ -964,14 +979,16 @@ def _polish_on_wire(p: _Problem, fine: Maps, k, ends_px, width_px: float):
     (k, ends, curve, stations, info); the polish is kept unless it clearly
     loses evidence or leaves the click bound."""
     curve = p.curve(k, ends_px)
-    J_before = float(_fitness_jit(fine, jnp.asarray(curve)))
+    J_before = float(_fitness_jit(fine, _aot.to_device(curve)))
     stations = analyse_stations(fine, curve, width_px=width_px, loc=p.loc)
     info = {"applied": False}
     if stations.supported.sum() < 10:
         return float(k), np.asarray(ends_px), curve, stations, info
     tw, wp, nr, w = wire_points(stations)
     sig = max(float(stations.residual_rms_px), 0.05)
-    k_p, e_p = k, jnp.asarray(ends_px)
+    # Strong float64 k: the second pass feeds polish's own output back, so
+    # both passes then share one signature (one computation, not two).
+    k_p, e_p = _aot.to_device(np.float64(k)), _aot.to_device(np.asarray(ends_px))
     for _ in range(2):
         k_p, e_p, r, steps, res = polish(
             p.model,
@@ -980,11 +997,11 @@ def _polish_on_wire(p: _Problem, fine: Maps, k, ends_px, width_px: float):
             k_p,
             p.span.ends_px,
             p.sigma,
-            jnp.asarray(tw),
-            jnp.asarray(wp),
-            jnp.asarray(nr),
-            jnp.asarray(w),
-            jnp.asarray(sig),
+            _aot.to_device(tw),
+            _aot.to_device(wp),
+            _aot.to_device(nr),
+            _aot.to_device(w),
+            _aot.to_device(sig),
         )
         rw = np.asarray(r)[: len(w)] * sig
         used = w > 0
@@ -994,7 +1011,7 @@ def _polish_on_wire(p: _Problem, fine: Maps, k, ends_px, width_px: float):
     p.iterations.append(int(steps))
     p.codes.append(_result_name(res))
     p_curve = p.curve(k_p, e_p)
-    J_p = float(_fitness_jit(fine, jnp.asarray(p_curve)))
+    J_p = float(_fitness_jit(fine, _aot.to_device(p_curve)))
     clicked = np.asarray(p.span.ends_px)
     bound_ok = bool(
         np.all(np.abs(np.asarray(e_p) - clicked) <= END_BOUND_SIGMAS * p.click_sigma_px)
@@ -1030,7 +1047,7 @@ def _sweep_seeds(p: _Problem, fine: Maps, k0: float, ends_px, reach_px: float) -
     ks = k_from_sag_ratio(p.model, ratios, p.q)
     n_fine = n_samples_for(p.gray.shape[1], p.gray.shape[0], FINE_SPACING_PX)
     J = np.asarray(
-        grid_fitness(p.model, p.camera, p.with_ends(ends_px), fine, jnp.asarray(ks), n_fine)
+        grid_fitness(p.model, p.camera, p.with_ends(ends_px), fine, _aot.to_device(ks), n_fine)
     )
     peaks = _local_maxima(np.concatenate([[-np.inf], J, [-np.inf]])) - 1
     peaks = peaks[J[peaks] >= HYP_MIN_SHARE * max(J.max(), 1e-12)]
@@ -1046,7 +1063,7 @@ def _hypothesis(p: _Problem, fine: Maps, k, ends_px, source: str) -> Hypothesis:
         span_summary(
             p.model,
             p.camera,
-            jnp.asarray(ends),
+            _aot.to_device(ends),
             p.span.ranges_m,
             k,
             p.span.roll_deg,
@@ -1157,10 +1174,10 @@ def _problem(gray, camera, ends_px, ranges_m, model, click_sigma_px, roll_deg, p
     """The fit's fixed inputs (`_Problem`)."""
     H, W = gray.shape
     span = Span(
-        jnp.asarray(ends_px, jnp.float64),
-        jnp.asarray(ranges_m, jnp.float64),
-        jnp.asarray(roll_deg, jnp.float64),
-        jnp.asarray(pitch_deg, jnp.float64),
+        _aot.to_device(np.asarray(ends_px, np.float64)),
+        _aot.to_device(np.asarray(ranges_m, np.float64)),
+        _aot.to_device(np.float64(roll_deg)),
+        _aot.to_device(np.float64(pitch_deg)),
     )
     summ = span_summary(
         model, camera, span.ends_px, span.ranges_m, 0.0, span.roll_deg, span.pitch_deg
@@ -1171,7 +1188,7 @@ def _problem(gray, camera, ends_px, ranges_m, model, click_sigma_px, roll_deg, p
         gray=gray,
         span=span,
         click_sigma_px=float(click_sigma_px),
-        q=float(summ["height_difference_m"] / summ["span_m"]),
+        q=float(summ["height_difference_m"]) / float(summ["span_m"]),
         chord_px=float(np.linalg.norm(np.asarray(ends_px)[1] - np.asarray(ends_px)[0])),
         n=n_samples_for(W, H),
     )

@@ -29,7 +29,6 @@ number of independent ones they are worth.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from functools import partial
 
 import equinox as eqx
 import jax
@@ -37,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from . import _aot
 from . import _result as R
 from ._camera import PARAM_NAMES, Camera
 from ._geometry import image_curve_px, span_summary
@@ -120,7 +120,7 @@ def wire_residuals(problem: Problem, theta):
 
 # Eager calls of the residuals would compile their inner loops (undistortion)
 # afresh for every record: one jitted entry point, traced once.
-_wire_residuals_jit = jax.jit(wire_residuals)
+_wire_residuals_jit = _aot.jit(wire_residuals)
 
 
 def prior_residuals(problem: Problem, theta):
@@ -223,13 +223,13 @@ def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
     problem = Problem(
         model=fit.model,
         camera=camera,
-        prior_mean=jnp.asarray(mean),
-        prior_std=jnp.asarray(std),
-        t_wire=jnp.asarray(t),
-        wire_px=jnp.asarray(wire),
-        normals=jnp.asarray(normals),
+        prior_mean=_aot.to_device(mean),
+        prior_std=_aot.to_device(std),
+        t_wire=_aot.to_device(t),
+        wire_px=_aot.to_device(wire),
+        normals=_aot.to_device(normals),
         weights=jnp.asarray(weights),
-        bias_basis=jnp.asarray(bias_basis(t, weights)),
+        bias_basis=_aot.to_device(bias_basis(t, weights)),
         wire_sigma_px=jnp.asarray(1.0),
     )
     theta0 = mean.copy()
@@ -241,7 +241,7 @@ def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
 # Optimum and linear budget.
 
 
-@partial(jax.jit, static_argnames=("n_free",))
+@_aot.jit(static_argnames=("n_free",))
 def _solve(problem: Problem, theta0, free_idx, n_free: int):
     def fn(z, _):
         theta = theta0.at[free_idx].set(z)
@@ -252,7 +252,7 @@ def _solve(problem: Problem, theta0, free_idx, n_free: int):
     return theta0.at[free_idx].set(sol.value), sol.result
 
 
-@partial(jax.jit, static_argnames=("n_free",))
+@_aot.jit(static_argnames=("n_free",))
 def _jacobians(problem: Problem, theta, free_idx, n_free: int):
     def r_of(z):
         return residuals(problem, theta.at[free_idx].set(z))
@@ -264,7 +264,7 @@ def _jacobians(problem: Problem, theta, free_idx, n_free: int):
     return jax.jacfwd(r_of)(z), jax.grad(s_of)(z), r_of(z), s_of(z)
 
 
-@jax.jit
+@_aot.jit
 def _sag_batch(problem: Problem, thetas):
     return jax.vmap(lambda th: sag_of(problem, th))(thetas)
 
@@ -290,7 +290,7 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
     problem, theta0 = build_problem(fit, rec, camera)
     std = np.asarray(problem.prior_std)
     free_idx = np.flatnonzero(std > 0)
-    fi = jnp.asarray(free_idx)
+    fi = _aot.to_device(free_idx)
     m_pad = int(problem.wire_px.shape[0])
     real = np.asarray(problem.weights) > 0
     m = int(real.sum())
@@ -361,7 +361,7 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
             th = theta_np.copy()
             th[free_idx] += s * step
             probes.append(th)
-        vals = np.asarray(_sag_batch(problem, jnp.asarray(np.stack(probes))))
+        vals = np.asarray(_sag_batch(problem, _aot.to_device(np.stack(probes))))
         dev = max(abs(vals[0] - (sag - 2 * u)), abs(vals[1] - (sag + 2 * u))) / u
     else:
         dev = 0.0
@@ -387,13 +387,13 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
 # MCMC.
 
 
-@jax.jit
+@_aot.jit
 def _lp_batch(problem: Problem, theta_full, free_idx, z):
     th = jax.vmap(lambda zz: theta_full.at[free_idx].set(zz))(z)
     return jax.vmap(lambda t: log_prob(problem, t))(th)
 
 
-@jax.jit
+@_aot.jit
 def _sag_free_batch(problem: Problem, theta_full, free_idx, z):
     return jax.vmap(lambda zz: sag_of(problem, theta_full.at[free_idx].set(zz)))(z)
 
@@ -480,7 +480,7 @@ def run_mcmc(
 
     problem, free_idx = lin.problem, lin.free_idx
     theta_full = jnp.asarray(lin.theta)
-    fi = jnp.asarray(free_idx)
+    fi = _aot.to_device(free_idx)
     ndim = len(free_idx)
     n_walkers = n_walkers or max(2 * ndim + 2, 32)
 
@@ -694,7 +694,7 @@ def propagate_linear(lin: Linear, jac_theta: np.ndarray, units) -> tuple[np.ndar
     wire rows included, unsorted.
     """
     problem, free_idx = lin.problem, lin.free_idx
-    fi = jnp.asarray(free_idx)
+    fi = _aot.to_device(free_idx)
     J, _, _, _ = _jacobians(problem, jnp.asarray(lin.theta), fi, len(free_idx))
     J = np.asarray(J)
     A = lin.cov @ J.T  # d theta* / d (whitened residual), as in linear_budget
