@@ -2,8 +2,9 @@
 
 The budget's systematic wire-localisation term is a smooth bias of the wire
 points along the span with RMS b (px). It used to be a fixed share of the
-image size, which padded clean scenes and was short where another conductor
-runs close. Now (`sagjax._uncertainty.wire_bias_px`)
+image size, which pads clean scenes and is short where another conductor
+runs close. This script chooses the constants of a candidate from the
+photo's evidence,
 
     b = sqrt((C_FLOOR * lsf)^2 + (C_EVIDENCE * d)^2)
 
@@ -23,7 +24,10 @@ features), re-states each interval for candidate constants to first order,
 and reports the coverage of +-2 u_new per stratum for a grid of constants.
 The constants are chosen on one seed here and then checked, with the real
 code, on fresh seeds by `benchmarks/coverage.py` (the first-order re-statement
-ignores the small shift of the refit with b).
+ignores the small shift of the refit with b). Result: chosen (0.1, 0.5) on
+seed 1, the candidate failed on seed 5 (field 89.7 % vs 92.6 % for the
+image-size default; `results/coverage_seed5_evidence_term.md`) and is not
+the library's default.
 
     python benchmarks/wire_bias_calibration.py CHECKPOINT.jsonl [--write NAME]
 """

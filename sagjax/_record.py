@@ -83,12 +83,13 @@ DEFAULTS = {
     "level_sigma_deg": [0.2, 0.2],
     # Systematic wire-localisation error: RMS of a smooth bias of the located
     # wire centreline along the span (blur and JPEG asymmetry, a line or an
-    # edge running close beside the wire), a Type B input. By default it is
-    # measured from the photo (`_uncertainty.wire_bias_px`); this share of
-    # the image's longer side (0.3 px at 2000 px, 0.85 px at 25 MP; the
-    # former default, calibrated on coverage trials at 2000 px) is used only
-    # where the fit offers no line model to measure it on. A record's
-    # `wire_bias_px` overrides both.
+    # edge running close beside the wire), a Type B input, as a share of the
+    # image's longer side (the blur, the wire's width and its neighbours'
+    # distances all grow in pixels with the pixel count): 1.5e-4, i.e. 0.3 px
+    # at 2000 px, 0.85 px at 25 MP. Calibrated on synthetic coverage trials
+    # at 2000 px (benchmarks/coverage.py, seed 0, sub-pixel wires, clutter,
+    # JPEG); checked on fresh seeds at 2000 and 4000 px (results/coverage*.md).
+    # A record's `wire_bias_px` overrides it.
     "wire_bias_share_of_image": 1.5e-4,
     # A tripod's height measured with a tape, on ground that is level with the
     # camera's foot only to a few centimetres.
@@ -410,7 +411,7 @@ class Record:
         default_factory=lambda: np.asarray(DEFAULTS["level_sigma_deg"], float)
     )
     camera_std: np.ndarray | None = None  # (9,) in Camera.params() order, or None
-    wire_bias_px: float | None = None  # None: from the photo (_uncertainty.wire_bias_px)
+    wire_bias_px: float | None = None  # None: default_wire_bias_px(image size)
     pixel_grid: str = "displayed"
     name: str = ""
     source: Path | None = None

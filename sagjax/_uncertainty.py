@@ -47,8 +47,8 @@ from ._refine import wire_points
 # points along their normals, b(t) = sum_j beta_j P_j(2t - 1) with Legendre
 # polynomials P_0..P_{N_BIAS-1} normalised to unit RMS over the wire points
 # and beta_j ~ N(0, b^2 / N_BIAS), so the field's expected RMS is b, the
-# record's `wire_bias_px` (default: from the photo's evidence, `wire_bias_px`).
-# Random scatter averages down over hundreds of stations; a bias that is smooth along the span does not, and the sag is
+# record's `wire_bias_px` (default: a share of the image size, see _record). Random scatter averages down over hundreds of
+# stations; a bias that is smooth along the span does not, and the sag is
 # most sensitive to exactly that (a bent-up middle reads as less sag).
 N_BIAS = 4
 
@@ -179,32 +179,23 @@ def bias_basis(t: np.ndarray, weights: np.ndarray, n: int = N_BIAS) -> np.ndarra
     return np.stack(cols, axis=1)
 
 
-# The systematic wire term from what the photo shows (`wire_bias_px`):
-#     b = sqrt((WIRE_BIAS_FLOOR_LSF * lsf)^2 + (WIRE_BIAS_EVIDENCE * d)^2)
-# lsf: the wire's line-spread std in the photo (px); d: the RMS, beyond noise,
-# of the per-segment disagreement between the ridge the curve sits on and the
-# gray-level line model's wire centre, which fits a merged neighbour
-# explicitly (`_lineprofile.wire_centre_offsets`). A lone wire on a clean
-# background gets the floor; a neighbour pulling the ridge, an asymmetric
-# profile or a blend add what they displace. Chosen on coverage trials of
-# seed 1 (benchmarks/wire_bias_calibration.py) and checked on fresh seeds
-# with this code (benchmarks/results/coverage*.md).
-WIRE_BIAS_FLOOR_LSF = 0.1
-WIRE_BIAS_EVIDENCE = 0.5
+def wire_bias_px(rec, camera: Camera) -> float:
+    """The record's systematic wire-localisation error, or the image-size default.
 
-
-def wire_bias_px(rec, camera: Camera, fit=None) -> float:
-    """The systematic wire-localisation error (px, RMS along the span): the
-    record's `wire_bias_px` if it states one; else from the fit's evidence
-    (see WIRE_BIAS_FLOOR_LSF); else (no evidence measured: the fit has no
-    segment where the line model sees the wire) the image-size default."""
+    A default from the photo's own evidence was tried and not kept:
+    b = sqrt((0.1 lsf)^2 + (0.5 d)^2), with d the RMS beyond noise of the
+    disagreement between the located ridge and the gray-level line model
+    (`diagnostics["wire_centre_offset_px"]`), chosen on 253 coverage trials
+    of seed 1 (every stratum of >= 100 in 93-97 %, intervals 20 % narrower,
+    `benchmarks/results/wire_bias_calibration.md`). On fresh seed 5 (400
+    trials, `results/coverage_seed5_evidence_term.md`) it covered field
+    scenes 89.7 % and scenes with clutter conductors 89.1 %, where this
+    default covers 92.6 % and 92.1 % of the same trials: the misses are
+    curves partly on a neighbour, which the evidence does not see, and the
+    narrower intervals lost them. d stays a diagnostic."""
     if rec.wire_bias_px is not None:
         return float(rec.wire_bias_px)
-    d = None if fit is None else getattr(fit, "surroundings", {}).get("systematic_offset_px")
-    lsf = None if fit is None else getattr(fit.stations, "lsf_std_px", None)
-    if d is None or lsf is None or not (np.isfinite(d) and np.isfinite(lsf)):
-        return default_wire_bias_px(camera.width_px, camera.height_px)
-    return float(np.hypot(WIRE_BIAS_FLOOR_LSF * lsf, WIRE_BIAS_EVIDENCE * d))
+    return default_wire_bias_px(camera.width_px, camera.height_px)
 
 
 def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
@@ -219,7 +210,7 @@ def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
     std[_CAM] = 0.0 if rec.camera_std is None else rec.camera_std
     mean[_ROLL], mean[_PITCH] = rec.roll_deg, rec.pitch_deg
     std[_ROLL], std[_PITCH] = rec.level_sigma_deg
-    std[_BIAS] = wire_bias_px(rec, camera, fit) / np.sqrt(N_BIAS)
+    std[_BIAS] = wire_bias_px(rec, camera) / np.sqrt(N_BIAS)
     problem = Problem(
         model=fit.model,
         camera=camera,
@@ -340,7 +331,7 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
             "contribution_m": wire_c,
         }
     )
-    bias_px = wire_bias_px(rec, camera, fit)
+    bias_px = wire_bias_px(rec, camera)
     if bias_px > 0:
         rows.append(
             {

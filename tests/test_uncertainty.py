@@ -190,23 +190,16 @@ def test_range_sensitivities_obey_scale_homogeneity(case):
 
 
 def test_wire_bias_is_a_stated_input_that_does_not_average_down(case):
-    """The systematic wire row carries the record's `wire_bias_px` (or the
-    evidence-based default); without it the interval is narrower, with twice the bias wider. Per pixel it is
+    """The systematic wire row carries the record's `wire_bias_px`; without
+    it the interval is narrower, with twice the bias wider. Per pixel it is
     worth far more than the random wire row: a bias smooth along the span
     moves every station the same way, while the scatter of m stations
     averages down like 1/sqrt(m)."""
     lin, rec, camera = case["lin"], case["rec"], case["camera"]
     row = _budget_row(lin, U.WIRE_BIAS_ROW)
-    # Default: from the photo's evidence, the floor in line-spread widths
-    # and the line model's disagreement with the located ridge.
+    # Default: a share of the image's longer side (700 x 525 px here).
     assert rec.wire_bias_px is None
-    d = case["m"].diagnostics
-    assert row["std"] == pytest.approx(
-        np.hypot(
-            U.WIRE_BIAS_FLOOR_LSF * d["lsf_std_px"],
-            U.WIRE_BIAS_EVIDENCE * d["wire_centre_offset_px"],
-        )
-    )
+    assert row["std"] == pytest.approx(1.5e-4 * 700)
     b = row["std"]
     with jax.enable_x64(True):
         none = U.linear_budget(case["m"].fit, rec.with_(wire_bias_px=0.0), camera)
@@ -311,27 +304,3 @@ def test_cov_sqrt_on_disparate_scales_and_singular_covariances():
     Ls = U.cov_sqrt(sing)
     assert np.all(np.isfinite(Ls))
     np.testing.assert_allclose(Ls @ Ls.T, sing, atol=1e-9 * np.abs(sing).max())
-
-
-def test_wire_bias_default_follows_the_evidence(case):
-    """The default systematic term: the floor (a share of the measured
-    line-spread width) for a wire whose line model agrees with the located
-    ridge, more where they disagree beyond noise, the image-size share only
-    where no segment offered a line model; a stated `wire_bias_px` wins."""
-    fit, rec, camera = case["m"].fit, case["rec"], case["camera"]
-    lsf = fit.stations.lsf_std_px
-
-    def with_offset(d):
-        return dataclasses.replace(fit, surroundings=fit.surroundings | {"systematic_offset_px": d})
-
-    assert U.wire_bias_px(rec, camera, with_offset(0.0)) == pytest.approx(U.WIRE_BIAS_FLOOR_LSF * lsf)
-    pulled = U.wire_bias_px(rec, camera, with_offset(0.6))
-    assert pulled == pytest.approx(np.hypot(U.WIRE_BIAS_FLOOR_LSF * lsf, U.WIRE_BIAS_EVIDENCE * 0.6))
-    assert pulled > 2 * U.WIRE_BIAS_FLOOR_LSF * lsf
-    assert U.wire_bias_px(rec, camera, with_offset(float("nan"))) == pytest.approx(1.5e-4 * 700)
-    assert U.wire_bias_px(rec.with_(wire_bias_px=0.25), camera, with_offset(0.6)) == 0.25
-    # And the budget follows it: a pulled wire widens the interval.
-    with jax.enable_x64(True):
-        clean = U.linear_budget(with_offset(0.0), rec, camera)
-        wide = U.linear_budget(with_offset(0.6), rec, camera)
-    assert wide.std_m > clean.std_m
