@@ -157,15 +157,18 @@ def run(args: argparse.Namespace) -> int:
 def _finish_warm_up(state, finish) -> None:
     """Wait for a start-up compilation still under way: the interpreter must
     not exit while XLA compiles in the warm-up thread (it aborts: "terminate
-    called ..."). A second Ctrl-C quits at once, without Python's teardown."""
-    if finish(state, timeout=0.5):
-        return
-    print(
-        "sagjax app: stopping once the compilation under way finishes (Ctrl-C again quits at once)",
-        file=sys.stderr,
-        flush=True,
-    )
+    called ..."). A second Ctrl-C quits at once, without Python's teardown:
+    wherever it lands in here, the message included (a Ctrl-C between the
+    message and the wait escaped to the CLI's handler, whose normal exit then
+    aborted in XLA: seen once in CI)."""
     try:
+        if finish(state, timeout=0.5):
+            return
+        print(
+            "sagjax app: stopping once the compilation under way finishes (Ctrl-C again quits at once)",
+            file=sys.stderr,
+            flush=True,
+        )
         finish(state)
     except KeyboardInterrupt:
         sys.stdout.flush()
