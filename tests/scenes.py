@@ -26,6 +26,22 @@ def paper_view(row: int, image_scale: float = 0.3):
     return scene, decode(scene), rec
 
 
+# One field span of a single wire, 700 x 525 px (scale 0.35 of the default
+# SceneSpec): what test_uncertainty.py and test_engineering.py both measure
+# (render seed 5), so JAX compiles once for the two.
+FIELD_SPAN_SPEC = synth.with_image_scale(
+    synth.SceneSpec(
+        n_trees=1,
+        n_buildings=0,
+        n_neighbour_phases=0,
+        n_crossing_lines=0,
+        diameter_m=0.02,
+        wire_contrast=70.0,
+    ),
+    0.35,
+)
+
+
 def curve_rms_px(curve_px: np.ndarray, truth_px: np.ndarray, n: int = 800) -> float:
     """RMS distance from (up to n evenly chosen) fitted-curve points to the true
     centreline polyline (point-to-segment distance)."""

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from scenes import CAMERA_HEIGHT_M, decode, three_phase
+from scenes import FIELD_SPAN_SPEC as SPEC
 
 import sagjax
 from sagjax import _engineering as E
@@ -28,17 +29,6 @@ from sagjax._camera import camera_from_dict
 from sagjax._record import RecordError, record_from_dict, records_from_dict
 from sagjax.synth.truth import _make_cam
 
-SPEC = synth.with_image_scale(
-    synth.SceneSpec(
-        n_trees=1,
-        n_buildings=0,
-        n_neighbour_phases=0,
-        n_crossing_lines=0,
-        diameter_m=0.02,
-        wire_contrast=70.0,
-    ),
-    0.35,
-)
 HAWK_KG_PER_M = 0.976
 
 

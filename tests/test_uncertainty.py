@@ -15,23 +15,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from scenes import FIELD_SPAN_SPEC as SPEC
 
 from sagjax import _uncertainty as U
 from sagjax import measure, synth
 from sagjax._camera import camera_from_dict
 from sagjax._measure import prepare
 
-SPEC = synth.with_image_scale(
-    synth.SceneSpec(
-        n_trees=1,
-        n_buildings=0,
-        n_neighbour_phases=0,
-        n_crossing_lines=0,
-        diameter_m=0.02,
-        wire_contrast=70.0,
-    ),
-    0.35,
-)
 MCMC = {"n_steps": 1500, "burn": 200, "seed": 3}
 
 
