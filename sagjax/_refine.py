@@ -59,13 +59,13 @@ from . import _result as R
 from ._camera import Camera
 from ._conductor import (
     MERGE_DELTA_CHI2,
-    line_width_m,
     MERGE_MIN_SHARE,
     MIN_SUPPORT,
     Hypothesis,
     choose,
     curves_apart_px,
     distinct,
+    line_width_m,
     surroundings,
 )
 from ._geometry import image_curve_px, k_from_sag_ratio, sag_ratio, span_summary
@@ -465,19 +465,27 @@ def subpixel_peak(prof: np.ndarray, j: np.ndarray, span_samples: float) -> np.nd
     return np.clip(frac, -1.0, 1.0)
 
 
+def profiles_at(maps: Maps, pts: np.ndarray, normals: np.ndarray, n_offsets: int):
+    """(offsets (n_offsets,), profiles (len(pts), n_offsets)) of `maps` across
+    each station, as NumPy. The stations are padded to MAX_STATIONS for the
+    jitted sampler so that it traces once per process, not per curve length."""
+    m = len(pts)
+    pad = MAX_STATIONS - m
+    offs, prof = station_profiles(
+        maps,
+        _aot.to_device(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
+        _aot.to_device(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
+        n_offsets,
+    )
+    return np.asarray(offs), np.asarray(prof)[:m]
+
+
 def _locate(loc: Maps, pts, normals, offs, prof, j) -> np.ndarray:
     """Sub-pixel ridge centre per station on the smooth map: its maximum
     within SUBPIXEL_SPAN_PX of the detected peak j, then the 3-point
     parabola one pixel wide."""
     m = len(pts)
-    pad = MAX_STATIONS - m
-    _, lprof = station_profiles(
-        loc,
-        _aot.to_device(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
-        _aot.to_device(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
-        len(offs),
-    )
-    lprof = np.asarray(lprof)[:m]
+    _, lprof = profiles_at(loc, pts, normals, len(offs))
     h = int(round(SUBPIXEL_SPAN_PX / PROFILE_STEP_PX))
     idx = np.clip(j[:, None] + np.arange(-h, h + 1)[None, :], 0, len(offs) - 1)
     jj = idx[np.arange(m), np.argmax(np.take_along_axis(lprof, idx, axis=1), axis=1)]
@@ -496,16 +504,7 @@ def analyse_stations(
     to sub-pixel, on `loc` (the smooth line strength; `maps` if None)."""
     pts, normals, tf, t_curve = stations_along(curve_px)
     n_off = int(round(2 * PROFILE_HALF_PX / PROFILE_STEP_PX)) + 1
-    # Pad to a fixed count so jit traces once per process, not per record.
-    m = len(pts)
-    pad = MAX_STATIONS - m
-    offs, prof = station_profiles(
-        maps,
-        _aot.to_device(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
-        _aot.to_device(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
-        n_off,
-    )
-    offs, prof = np.asarray(offs), np.asarray(prof)[:m]
+    offs, prof = profiles_at(maps, pts, normals, n_off)
     far = np.abs(offs) >= 4.0
     bg = prof[:, far]
     bg_med = float(np.median(bg))
@@ -599,14 +598,7 @@ def segment_snr(maps: Maps, curve_px: np.ndarray, reach_px: float, image_shape=N
     if len(pts) < N_SEGMENTS:
         return np.full(N_SEGMENTS, np.nan)
     n_off = int(round(2 * PROFILE_HALF_PX / PROFILE_STEP_PX)) + 1
-    pad = MAX_STATIONS - len(pts)
-    offs, prof = station_profiles(
-        maps,
-        _aot.to_device(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
-        _aot.to_device(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
-        n_off,
-    )
-    offs, prof = np.asarray(offs), np.asarray(prof)[: len(pts)]
+    offs, prof = profiles_at(maps, pts, normals, n_off)
     means = _segment_means(prof, tf)
     bg, scale = _segment_null(offs, means)
     near = means[:, np.abs(offs) <= reach_px]
