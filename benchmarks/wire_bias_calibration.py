@@ -35,7 +35,6 @@ the library's default.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
