@@ -14,16 +14,19 @@ clicked ends can. The rule, in order:
    Its log-odds against the best is half the chi-square difference; a
    hypothesis within `CLICK_MARGIN` of the best cannot be excluded, so two or
    more such distinct curves are `ambiguous` (each candidate's sag is kept).
-   A fainter curve (seen along 20-60 % of its length) that fits the clicks
-   clearly better than the winner also makes the answer ambiguous: the
-   winner may be a stronger neighbour.
+   A fainter curve (seen along `FAINTER_SUPPORT` to `MIN_SUPPORT` of its
+   length, beside a wire in at most `MAX_BESIDE_SEGMENTS` segments) that the
+   clicks do not exclude also makes the answer ambiguous: the winner may be a
+   stronger neighbour and the faint curve the clicked wire.
 3. **The winner's own checks**, in units of the wire's line-spread std
    measured in the photo (blur, wire width and defocus together) rather than
    absolute pixels: at most one isolated segment where the curve runs beside
-   a ridge instead of on it, wire-point scatter below `MAX_SCATTER_WIDTHS`,
+   a ridge instead of on it, wire-point scatter beyond the points' own noise
+   (`_refine.excess_scatter`) below `MAX_SCATTER_WIDTHS`,
    and no end that had to slide more than
-   `MAX_END_SLIDE_SIGMAS` click sigmas (a slide that far is onto another
-   conductor or off the clicked attachment).
+   `MAX_END_SLIDE_SIGMAS` click sigmas, nor both ends together beyond
+   `MAX_END_CHI2` (a slide that far is onto another conductor or off the
+   clicked attachment).
 
 4. **What lies around the winner** (`surroundings`), judged only for a
    winner that passed everything above:
@@ -65,8 +68,11 @@ from . import _result as R
 
 MIN_SUPPORT = 0.6  # share of segments with the curve on a ridge
 NO_EVIDENCE_SUPPORT = 0.2
-# A partly seen curve that fits the clicks clearly better than the winner
-# doubts it from this support on (below it, clutter near the clicks would).
+# A partly seen curve that the clicks do not exclude doubts the winner from
+# this support on (below it, clutter near the clicks would). On family 1
+# seed 0 this refused one ok answer, 5.3 px off the wire (#79: the true wire,
+# seen along 50 %, fitted the exact clicks better by a log-odds of 1.65, short
+# of CLICK_MARGIN, so neither excluded the other).
 FAINTER_SUPPORT = 0.4
 # Log-odds (natural) by which the clicks must prefer the winner over any other
 # wire-like curve: e^2 ~ 7 : 1. Chosen on the first scene family (seed 0).
@@ -83,6 +89,16 @@ MAX_BESIDE_SEGMENTS = (
 # The refinement bounds each end to 3 click sigmas (`_refine.END_BOUND_SIGMAS`):
 # an end pinned at that bound wanted to go further.
 MAX_END_SLIDE_SIGMAS = 2.9
+# ... and both ends together, across the wire: an end may slide ALONG its
+# wire (off an insulator cap onto the visible wire: the bundled lab sample's
+# ends slide 2.8 and 2.9 click sigmas that way), but across it only click
+# noise moves it, so on the clicked wire the sum over both ends of the squared
+# across-wire shift in click sigmas is chi-square with 2 degrees of freedom;
+# beyond 13.8 (p = 0.001) the curve is on something else. Found in
+# benchmarks/engineering.py seed 3, #13: exact clicks, both ends slid 2.9
+# and 3.4 click sigmas (each under the per-coordinate bound) onto a curve
+# 11 px above the wire, sag -6.2 % "ok".
+MAX_END_CHI2 = 13.8
 
 
 # Merged neighbour (rule 4; `_lineprofile.MergeTest`). Chosen on family 1
@@ -142,6 +158,8 @@ class Hypothesis:
     # pinned at the bound (a 2-sigma move in x and in y is 2.8 sigmas away
     # but well inside the bound; None: use end_shift_sigmas).
     end_bound_sigmas: np.ndarray | None = None
+    # (2,) |component of (end - click) across the curve| / click sigma (None: not measured).
+    end_across_sigmas: np.ndarray | None = None
 
     @property
     def end_chi2(self) -> float:
@@ -161,11 +179,15 @@ class Hypothesis:
             "end_bound_sigmas": None
             if self.end_bound_sigmas is None
             else np.asarray(self.end_bound_sigmas).tolist(),
+            "end_across_sigmas": None
+            if self.end_across_sigmas is None
+            else np.asarray(self.end_across_sigmas).tolist(),
             "end_chi2": self.end_chi2,
             "fitness": self.fitness,
             "support_fraction": st.support_fraction,
             "beside_segments": int(np.sum(st.segments == -1)),
             "wire_residual_rms_px": st.residual_rms_px,
+            "wire_excess_scatter_px": st.excess_scatter_px,
             "lsf_std_px": st.lsf_std_px,
             "profile_asymmetry": self.profile_asymmetry,
             "source": self.source,
@@ -259,11 +281,15 @@ def own_checks(h: Hypothesis) -> tuple[str, str, dict]:
         detail["beside_offsets_px"] = st.segment_offset_px[beside].tolist()
         return R.AMBIGUOUS, "beside", detail
     w = st.lsf_std_px
-    if np.isfinite(st.residual_rms_px) and st.residual_rms_px > MAX_SCATTER_WIDTHS * w:
+    if np.isfinite(st.excess_scatter_px) and st.excess_scatter_px > MAX_SCATTER_WIDTHS * w:
         detail["scatter_limit_px"] = MAX_SCATTER_WIDTHS * w
         return R.AMBIGUOUS, "scatter", detail
     pinned = h.end_shift_sigmas if h.end_bound_sigmas is None else h.end_bound_sigmas
     slid = np.flatnonzero(pinned > MAX_END_SLIDE_SIGMAS)
+    across = h.end_across_sigmas
+    if not len(slid) and across is not None and np.sum(across**2) > MAX_END_CHI2:
+        slid = np.flatnonzero(across >= 0.5 * np.max(across))
+        detail["across_wire_chi2"] = float(np.sum(across**2))
     if len(slid):
         detail["slid_ends"] = (slid + 1).tolist()
         return R.AMBIGUOUS, "end_slid", detail
@@ -274,8 +300,13 @@ def own_checks(h: Hypothesis) -> tuple[str, str, dict]:
 # length: "end_slid" is the clicks' verdict, not the evidence's.
 WIRE_LIKE = ("", "end_slid")
 # ... and those that still let it compete: a real wire biased by a neighbour
-# at the blur scale has loose wire points, so "scatter" competes too.
-COMPETING = (*WIRE_LIKE, "scatter")
+# at the blur scale has loose wire points, so "scatter" competes too; and a
+# curve on a wire along most of its length but beside a ridge in a few
+# segments (an end zone, a crossing line) may still be the clicked wire: if it
+# is not let compete, a neighbour through the same clicks wins alone (family 1
+# seed 0, #55: the true wire beside a ridge in 2 segments, a second wire
+# through the same ends 7.7 px away read +5.8 % "ok"; #49, +5.0 %).
+COMPETING = (*WIRE_LIKE, "scatter", "beside")
 
 
 def scatter_log_odds(h: Hypothesis, ref: Hypothesis) -> float:
@@ -323,9 +354,10 @@ def choose(hyps: list[Hypothesis]) -> Choice:
     fainter = [
         int(j)
         for j in range(len(hyps))
-        if FAINTER_SUPPORT <= support[j] < MIN_SUPPORT
-        and -log_odds[j] >= CLICK_MARGIN
-        and not np.any(hyps[j].stations.segments == -1)  # unseen, never beside a wire
+        if j != best
+        and FAINTER_SUPPORT <= support[j] < MIN_SUPPORT
+        and log_odds[j] < CLICK_MARGIN  # the clicks do not exclude it
+        and np.sum(hyps[j].stations.segments == -1) <= MAX_BESIDE_SEGMENTS
     ]
     status, reason, detail = checks[best]
     detail["log_odds"] = log_odds.tolist()

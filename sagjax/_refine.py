@@ -89,7 +89,14 @@ BFGS_TOL_PX = 1e-4
 STATION_SPACING_PX = 8.0
 PROFILE_HALF_PX = 8.0
 PROFILE_STEP_PX = 0.25
+N_PROFILE_OFFSETS = int(round(2 * PROFILE_HALF_PX / PROFILE_STEP_PX)) + 1
 MAX_STATIONS = 512
+# The segment statistic (`_segments`, `segment_snr`) averages stations this
+# far apart: the station map's ridge (sigma 1.2 px) decorrelates along the
+# wire within ~2-3 px, so the 8 px wire-point stations use about a third of a
+# faint wire's evidence. On family 1 seed 0 the true wire's median segment SNR
+# was 0.55x its matched-filter SNR (`synth.support`) at 8 px, 0.82x at 2 px.
+SEGMENT_SPACING_PX = 2.0
 
 
 def n_samples_for(width_px: int, height_px: int, spacing_px: float = 0.8) -> int:
@@ -303,14 +310,16 @@ def station_profiles(maps: Maps, pts_px, normals, n_offsets: int):
     return offs, vals
 
 
-def stations_along(curve_px: np.ndarray, spacing_px: float = STATION_SPACING_PX, max_n: int = 512):
+def stations_along(
+    curve_px: np.ndarray, spacing_px: float = STATION_SPACING_PX, max_n: int | None = MAX_STATIONS
+):
     """Evenly spaced (in image arc length) points and unit normals of a curve
-    sampled uniformly in t; also each station's arc fraction and its t."""
-    max_n = min(max_n, MAX_STATIONS)
+    sampled uniformly in t; also each station's arc fraction and its t.
+    At most `max_n` stations (None: as many as the spacing gives)."""
     seg = np.linalg.norm(np.diff(curve_px, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     L = s[-1]
-    n = int(np.clip(L // spacing_px, 8, max_n))
+    n = int(max(L // spacing_px, 8)) if max_n is None else int(np.clip(L // spacing_px, 8, max_n))
     # Skip the last 3 % at each end: insulators and clamps live there.
     si = np.linspace(0.03 * L, 0.97 * L, n)
     x = np.interp(si, s, curve_px[:, 0])
@@ -427,6 +436,7 @@ class StationReport:
     supported: np.ndarray  # bool per station
     support_fraction: float  # share of segments with the curve on a ridge
     residual_rms_px: float  # RMS offset of supported stations
+    excess_scatter_px: float  # the part of it beyond the stations' own noise (`excess_scatter`)
     peak_snr_median: float
     points_px: np.ndarray
     normals: np.ndarray
@@ -467,17 +477,21 @@ def subpixel_peak(prof: np.ndarray, j: np.ndarray, span_samples: float) -> np.nd
 
 def profiles_at(maps: Maps, pts: np.ndarray, normals: np.ndarray, n_offsets: int):
     """(offsets (n_offsets,), profiles (len(pts), n_offsets)) of `maps` across
-    each station, as NumPy. The stations are padded to MAX_STATIONS for the
-    jitted sampler so that it traces once per process, not per curve length."""
-    m = len(pts)
-    pad = MAX_STATIONS - m
-    offs, prof = station_profiles(
-        maps,
-        _aot.to_device(np.pad(pts, ((0, pad), (0, 0)), mode="edge")),
-        _aot.to_device(np.pad(normals, ((0, pad), (0, 0)), mode="edge")),
-        n_offsets,
-    )
-    return np.asarray(offs), np.asarray(prof)[:m]
+    each station, as NumPy. The stations go to the jitted sampler in chunks
+    padded to MAX_STATIONS so that it traces once per process, not per curve
+    length."""
+    chunks, offs = [], None
+    for a in range(0, max(len(pts), 1), MAX_STATIONS):
+        p, n = pts[a : a + MAX_STATIONS], normals[a : a + MAX_STATIONS]
+        pad = MAX_STATIONS - len(p)
+        offs, prof = station_profiles(
+            maps,
+            _aot.to_device(np.pad(p, ((0, pad), (0, 0)), mode="edge")),
+            _aot.to_device(np.pad(n, ((0, pad), (0, 0)), mode="edge")),
+            n_offsets,
+        )
+        chunks.append(np.asarray(prof)[: len(p)])
+    return np.asarray(offs), np.concatenate(chunks)
 
 
 def _locate(loc: Maps, pts, normals, offs, prof, j) -> np.ndarray:
@@ -492,6 +506,25 @@ def _locate(loc: Maps, pts, normals, offs, prof, j) -> np.ndarray:
     return offs[jj] + subpixel_peak(lprof, jj, h) * SUBPIXEL_SPAN_PX
 
 
+def excess_scatter(offsets_px: np.ndarray) -> float:
+    """RMS of the wire points about the curve beyond their own noise (px):
+    sqrt(max(mean(o^2) - var_noise, 0)), var_noise = mean((o[i+1] - o[i])^2) / 2
+    over consecutive wire points (NaN offsets: no wire point). Stations
+    STATION_SPACING_PX apart on a ridge map of sigma STATION_SIGMA_PX have
+    independent noise, while what the scatter check is for (a neighbour
+    pulling the points, a curve partly on another wire, an end zone) moves
+    them smoothly along the span and cancels in the differences: so a faint
+    wire's noisy points no longer read as a blend. NaN with fewer than 4
+    points or 3 differences."""
+    o = np.asarray(offsets_px, np.float64)
+    d = np.diff(o)
+    d = d[np.isfinite(d)]
+    v = o[np.isfinite(o)]
+    if len(v) < 4 or len(d) < 3:
+        return float("nan")
+    return float(np.sqrt(max(np.mean(v**2) - 0.5 * np.mean(d**2), 0.0)))
+
+
 def analyse_stations(
     maps: Maps,
     curve_px: np.ndarray,
@@ -503,7 +536,7 @@ def analyse_stations(
     (on `maps`, the edge-penalised line strength) and where its centre is,
     to sub-pixel, on `loc` (the smooth line strength; `maps` if None)."""
     pts, normals, tf, t_curve = stations_along(curve_px)
-    n_off = int(round(2 * PROFILE_HALF_PX / PROFILE_STEP_PX)) + 1
+    n_off = N_PROFILE_OFFSETS
     offs, prof = profiles_at(maps, pts, normals, n_off)
     far = np.abs(offs) >= 4.0
     bg = prof[:, far]
@@ -529,12 +562,15 @@ def analyse_stations(
     supported = (snr >= snr_min) & inner & (np.abs(off) <= 1.5)
     off = np.where(supported, off, np.nan)
     rms = float(np.sqrt(np.nanmean(off**2))) if supported.any() else float("nan")
-    state, seg_off = _segments(offs, prof, tf, SEGMENT_SNR_MIN, width_px)
+    dense_pts, dense_normals, dense_tf, _ = stations_along(curve_px, SEGMENT_SPACING_PX, None)
+    _, dense_prof = profiles_at(maps, dense_pts, dense_normals, n_off)
+    state, seg_off = _segments(offs, dense_prof, dense_tf, SEGMENT_SNR_MIN, width_px)
     return StationReport(
         offsets_px=off,
         supported=supported,
         support_fraction=float(np.mean(state == SEG_ON)),
         residual_rms_px=rms,
+        excess_scatter_px=excess_scatter(off),
         peak_snr_median=float(np.median(snr)),
         points_px=pts,
         normals=normals,
@@ -584,7 +620,7 @@ def segment_snr(maps: Maps, curve_px: np.ndarray, reach_px: float, image_shape=N
     (>= 4 px) from the curve: the statistic `_segments` thresholds with
     SEGMENT_SNR_MIN. Stations outside `image_shape` (H, W) are dropped; NaN
     for a segment without stations."""
-    pts, normals, tf, _ = stations_along(curve_px)
+    pts, normals, tf, _ = stations_along(curve_px, SEGMENT_SPACING_PX, None)
     if image_shape is not None:
         H, W = image_shape
         m = PROFILE_HALF_PX
@@ -597,7 +633,7 @@ def segment_snr(maps: Maps, curve_px: np.ndarray, reach_px: float, image_shape=N
         pts, normals, tf = pts[inside], normals[inside], tf[inside]
     if len(pts) < N_SEGMENTS:
         return np.full(N_SEGMENTS, np.nan)
-    n_off = int(round(2 * PROFILE_HALF_PX / PROFILE_STEP_PX)) + 1
+    n_off = N_PROFILE_OFFSETS
     offs, prof = profiles_at(maps, pts, normals, n_off)
     means = _segment_means(prof, tf)
     bg, scale = _segment_null(offs, means)
@@ -1047,6 +1083,15 @@ def _sweep_seeds(p: _Problem, fine: Maps, k0: float, ends_px, reach_px: float) -
     return [float(ks[i]) for i in peaks]
 
 
+def across_curve(offset: np.ndarray, curve_px: np.ndarray) -> np.ndarray:
+    """(2,) |component across the curve| of each end's (2,) offset (rows: end
+    1 at curve_px[0], end 2 at curve_px[-1]), from the curve's direction there."""
+    tangent = np.stack([curve_px[1] - curve_px[0], curve_px[-1] - curve_px[-2]])
+    tangent = tangent / np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
+    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+    return np.abs(np.sum(np.asarray(offset) * normal, axis=1))
+
+
 def _hypothesis(p: _Problem, fine: Maps, k, ends_px, source: str) -> Hypothesis:
     k, ends, curve, stations, info = _polish_on_wire(p, fine, k, ends_px, DEFAULT_WIDTH_PX)
     offset = (ends - np.asarray(p.span.ends_px)) / p.click_sigma_px
@@ -1071,6 +1116,7 @@ def _hypothesis(p: _Problem, fine: Maps, k, ends_px, source: str) -> Hypothesis:
         polish=info,
         end_shift_sigmas=shift,
         end_bound_sigmas=np.max(np.abs(offset), axis=1),
+        end_across_sigmas=across_curve(offset, curve),
         source=source,
         sag_m=sag,
     )

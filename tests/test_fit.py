@@ -194,3 +194,16 @@ def test_coarse_reduction_is_an_area_mean(shape):
     else:  # one uint8 area resize
         tol = 0.5
     np.testing.assert_allclose(small, ref, atol=tol + 1e-3)
+
+
+def test_excess_scatter_removes_station_noise_and_keeps_smooth_deviations():
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 1.0, 200)
+    noise = rng.normal(0.0, 0.6, t.size)
+    smooth = 0.8 * np.sin(2 * np.pi * 2 * t)  # RMS 0.57 px
+    assert RF.excess_scatter(noise) < 0.1  # raw RMS 0.6 px: all noise
+    assert RF.excess_scatter(smooth + noise) == pytest.approx(0.8 / np.sqrt(2), abs=0.08)
+    gaps = smooth + noise
+    gaps[::3] = np.nan  # stations without a wire point are skipped, not bridged
+    assert RF.excess_scatter(gaps) == pytest.approx(0.8 / np.sqrt(2), abs=0.1)
+    assert np.isnan(RF.excess_scatter(np.array([0.1, np.nan, 0.2])))

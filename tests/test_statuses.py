@@ -125,15 +125,24 @@ def scene(name: str) -> tuple[np.ndarray, dict]:
         bump = 4.0 * np.clip(1 - np.abs(t - 0.55) / 0.09, 0, 1) ** 0.5
         return draw([c + bump[:, None] * normals(c)]), record()
     if name == "wiggle":
-        # Wire points that scatter about any smooth curve (a wire too poorly
-        # resolved to locate: +-1.3 px of short-wavelength jitter).
+        # Wire points displaced smoothly from any catenary (a conductor pulled
+        # by a neighbour merged at the blur scale, a curve partly on another
+        # wire): +-0.9 px over three waves, inside the on-ridge tolerance so
+        # that no segment reads "beside". Short-wavelength jitter is noise to
+        # the check (`_refine.excess_scatter`), see the test below.
         t = np.linspace(0, 1, len(c))
-        wig = 1.3 * np.sin(2 * np.pi * 45 * t)
+        wig = 0.9 * np.sin(2 * np.pi * 3 * t)
         return draw([c + wig[:, None] * normals(c)]), record()
     if name == "end_off":
         # The wire attaches 3.6 click sigmas below the click at end 1 (the
         # click is on the insulator cap, or on another conductor's insulator).
         ends = ENDS + np.array([[0.0, 3.6], [0.0, 0.0]])
+        return draw([wire_curve(RATIO, ends)]), record(click_sigma_px=1.0)
+    if name == "ends_off":
+        # Both attachments 2.75 click sigmas below the clicks: each end under
+        # the per-coordinate limit, together far beyond what click noise does
+        # (end chi-square 15 > MAX_END_CHI2).
+        ends = ENDS + np.array([[0.0, 2.75], [0.0, 2.75]])
         return draw([wire_curve(RATIO, ends)]), record(click_sigma_px=1.0)
     if name == "merged":
         # Two conductors 3 line-spread widths apart (LSF 1 px) with the clicks
@@ -180,6 +189,7 @@ CASES = [
     ("bump", R.AMBIGUOUS, "beside", ("MAX_BESIDE_SEGMENTS", 99)),
     ("wiggle", R.AMBIGUOUS, "scatter", ("MAX_SCATTER_WIDTHS", 99.0)),
     ("end_off", R.AMBIGUOUS, "end_slid", ("MAX_END_SLIDE_SIGMAS", 99.0)),
+    ("ends_off", R.AMBIGUOUS, "end_slid", ("MAX_END_CHI2", np.inf)),
     ("merged", R.AMBIGUOUS, "merged_neighbour", ("MERGE_MIN_SEGMENTS", 99)),
     ("striped", R.NO_EVIDENCE, "clutter", ("CLUTTER_MAX_RATE", 2.0)),
     ("band", R.NO_EVIDENCE, "too_wide", ("MAX_LINE_WIDTH_M", np.inf)),
@@ -302,6 +312,7 @@ def test_choose_on_hand_made_hypotheses():
         def __init__(self, support, rms=0.3, beside=0):
             self.support_fraction = support
             self.residual_rms_px = rms
+            self.excess_scatter_px = rms
             self.lsf_std_px = 1.0
             self.segments = np.array(
                 [1] * int(16 * support) + [-1] * beside + [0] * (16 - int(16 * support) - beside)
@@ -324,6 +335,17 @@ def test_choose_on_hand_made_hypotheses():
     faint = hyp(0.5, [0.1, 0.1])
     assert C.choose([clear, faint]).reason == "fainter_rival"
     assert C.choose([clear]).status == R.OK
+    # ... and so does one that fits the clicks a little worse (not excluded) ...
+    near_clicks = hyp(1.0, [0.3, 0.3])
+    assert C.choose([near_clicks, hyp(0.5, [0.8, 0.8])]).reason == "fainter_rival"
+    # ... but not one the clicks exclude, nor one beside a wire in two segments.
+    assert C.choose([near_clicks, hyp(0.5, [2.5, 2.0])]).status == R.OK
+    assert C.choose([near_clicks, hyp(0.5, [0.3, 0.3], beside=2)]).status == R.OK
+    # A curve on a wire but beside a ridge in two segments still competes: if
+    # the clicks prefer it, the answer is its refusal, not the other wire.
+    beside_close = hyp(0.75, [0.1, 0.1], beside=2)
+    ch = C.choose([hyp(1.0, [1.0, 1.0]), beside_close])
+    assert (ch.status, ch.reason, ch.index) == (R.AMBIGUOUS, "beside", 1)
     # A loose-pointed curve near the clicks competes unless its scatter excludes it.
     loose_close = hyp(1.0, [0.2, 0.2], rms=0.6)
     assert C.choose([clear, loose_close]).status != R.OK
