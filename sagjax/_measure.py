@@ -386,7 +386,7 @@ def _choice_message(fit, rec, model) -> str:
                 "where the wires separate more."
             )
         return (
-            f"a fainter curve fits the clicked ends as well as or better than the visible wire "
+            f"a fainter curve fits the clicked ends better than the visible wire "
             f"(candidate sags {sags}): the clear wire may be a neighbouring conductor. Check the overlay; "
             "click the attachment points exactly, or retake with the wire against the sky."
         )

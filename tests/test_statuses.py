@@ -335,11 +335,12 @@ def test_choose_on_hand_made_hypotheses():
     faint = hyp(0.5, [0.1, 0.1])
     assert C.choose([clear, faint]).reason == "fainter_rival"
     assert C.choose([clear]).status == R.OK
-    # ... and so does one that fits the clicks a little worse (not excluded) ...
-    near_clicks = hyp(1.0, [0.3, 0.3])
-    assert C.choose([near_clicks, hyp(0.5, [0.8, 0.8])]).reason == "fainter_rival"
-    # ... but not one the clicks exclude, nor one beside a wire in two segments.
-    assert C.choose([near_clicks, hyp(0.5, [2.5, 2.0])]).status == R.OK
+    # ... and so does one that fits them only a little better, beside a ridge
+    # in one segment ...
+    near_clicks = hyp(1.0, [0.8, 0.8])
+    assert C.choose([near_clicks, hyp(0.5, [0.7, 0.7], beside=1)]).reason == "fainter_rival"
+    # ... but not one that fits them worse, nor one beside a wire in two segments.
+    assert C.choose([near_clicks, hyp(0.5, [0.9, 0.9])]).status == R.OK
     assert C.choose([near_clicks, hyp(0.5, [0.3, 0.3], beside=2)]).status == R.OK
     # A curve on a wire but beside a ridge in two segments still competes: if
     # the clicks prefer it, the answer is its refusal, not the other wire.
