@@ -277,6 +277,56 @@ class Linear:
     problem: Problem
 
 
+def budget_rows(
+    contrib, m_pad: int, free_idx, prior_mean, prior_std, wire, bias_std_px: float, key: str
+) -> list[dict]:
+    """Budget rows of one output from `contrib`, its change per +1 u of each
+    whitened residual (the m_pad wire residuals, then one per parameter
+    prior): a row per free measured input (`sensitivity` = contribution over
+    its std), the wire row (`wire` = (points, sigma px)) and, where
+    `bias_std_px` > 0, the systematic wire row. Contributions under `key`;
+    unsorted."""
+    prior_rows = contrib[m_pad:]
+    bias_idx = set(range(N_THETA)[_BIAS])
+    rows = []
+    for i in free_idx:
+        if i == _K or not np.isfinite(prior_std[i]) or i in bias_idx:
+            continue
+        c = float(prior_rows[i])
+        rows.append(
+            {
+                "input": NAMES[i],
+                "estimate": float(prior_mean[i]),
+                "std": float(prior_std[i]),
+                # r = (theta - x)/u, so d theta*/dx = C J^T e_i / u and
+                # d f/dx = (g C J^T)_i / u: the contribution over u.
+                "sensitivity": c / float(prior_std[i]),
+                key: abs(c),
+            }
+        )
+    n_wire, sigma_wire = wire
+    rows.append(
+        {
+            "input": WIRE_ROW,
+            "estimate": n_wire,
+            "std": sigma_wire,
+            "sensitivity": None,
+            key: float(np.sqrt(np.sum(contrib[:m_pad] ** 2))),
+        }
+    )
+    if bias_std_px > 0:
+        rows.append(
+            {
+                "input": WIRE_BIAS_ROW,
+                "estimate": 0.0,
+                "std": bias_std_px,
+                "sensitivity": None,
+                key: float(np.sqrt(np.sum(prior_rows[_BIAS] ** 2))),
+            }
+        )
+    return rows
+
+
 def linear_budget(fit, rec, camera: Camera) -> Linear:
     problem, theta0 = build_problem(fit, rec, camera)
     std = np.asarray(problem.prior_std)
@@ -302,46 +352,16 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
     contrib = g @ A  # per residual row (sign: change of sag per +1 u of that input)
     u = float(np.sqrt(max(g @ C @ g, 0.0)))
     sag = float(sag)
-    names = [NAMES[i] for i in free_idx]
-    rows = []
-    wire_c = float(np.sqrt(np.sum(contrib[:m_pad] ** 2)))
-    prior_rows = contrib[m_pad:]
-    bias_idx = set(range(N_THETA)[_BIAS])
-    for i in free_idx:
-        if i == _K or not np.isfinite(std[i]) or i in bias_idx:
-            continue
-        c = float(prior_rows[i])
-        rows.append(
-            {
-                "input": NAMES[i],
-                "estimate": float(np.asarray(problem.prior_mean)[i]),
-                "std": float(std[i]),
-                # r = (theta - x)/u, so d theta*/dx = C J^T e_i / u and
-                # d sag/dx = (g C J^T)_i / u: the contribution over u.
-                "sensitivity": c / float(std[i]),
-                "contribution_m": abs(c),
-            }
-        )
-    rows.append(
-        {
-            "input": WIRE_ROW,
-            "estimate": m,
-            "std": sigma_wire,
-            "sensitivity": None,
-            "contribution_m": wire_c,
-        }
+    rows = budget_rows(
+        contrib,
+        m_pad,
+        free_idx,
+        np.asarray(problem.prior_mean),
+        std,
+        (m, sigma_wire),
+        wire_bias_px(rec, camera),
+        "contribution_m",
     )
-    bias_px = wire_bias_px(rec, camera)
-    if bias_px > 0:
-        rows.append(
-            {
-                "input": WIRE_BIAS_ROW,
-                "estimate": 0.0,
-                "std": bias_px,
-                "sensitivity": None,
-                "contribution_m": float(np.sqrt(np.sum(prior_rows[_BIAS] ** 2))),
-            }
-        )
     rows.sort(key=lambda r: -r["contribution_m"])
     # Linearity check along the direction that moves the sag most.
     theta_np = np.asarray(theta)
@@ -356,7 +376,6 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
         dev = max(abs(vals[0] - (sag - 2 * u)), abs(vals[1] - (sag + 2 * u))) / u
     else:
         dev = 0.0
-    _ = names
     return Linear(
         sag_m=sag,
         std_m=u,
@@ -693,46 +712,18 @@ def propagate_linear(lin: Linear, jac_theta: np.ndarray, units) -> tuple[np.ndar
     std = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", G, lin.cov, G), 0.0))
     m_pad = int(problem.wire_px.shape[0])
     prior_std = np.asarray(problem.prior_std)
-    prior_mean = np.asarray(problem.prior_mean)
-    bias_idx = set(range(N_THETA)[_BIAS])
-    all_rows = []
-    for g, unit in zip(G, units, strict=True):
-        contrib = g @ A
-        prior_rows = contrib[m_pad:]
-        key = f"contribution_{unit}"
-        rows = []
-        for i in free_idx:
-            if i == _K or not np.isfinite(prior_std[i]) or i in bias_idx:
-                continue
-            c = float(prior_rows[i])
-            rows.append(
-                {
-                    "input": NAMES[i],
-                    "estimate": float(prior_mean[i]),
-                    "std": float(prior_std[i]),
-                    "sensitivity": c / float(prior_std[i]),
-                    key: abs(c),
-                }
-            )
-        rows.append(
-            {
-                "input": WIRE_ROW,
-                "estimate": lin.n_wire,
-                "std": lin.wire_sigma_px,
-                "sensitivity": None,
-                key: float(np.sqrt(np.sum(contrib[:m_pad] ** 2))),
-            }
+    bias_std_px = float(np.sqrt(N_BIAS) * prior_std[_BIAS][0])
+    all_rows = [
+        budget_rows(
+            g @ A,
+            m_pad,
+            free_idx,
+            np.asarray(problem.prior_mean),
+            prior_std,
+            (lin.n_wire, lin.wire_sigma_px),
+            bias_std_px,
+            f"contribution_{unit}",
         )
-        bias = float(np.sqrt(np.sum(prior_rows[_BIAS] ** 2)))
-        if bias > 0:
-            rows.append(
-                {
-                    "input": WIRE_BIAS_ROW,
-                    "estimate": 0.0,
-                    "std": float(np.sqrt(N_BIAS) * prior_std[_BIAS][0]),
-                    "sensitivity": None,
-                    key: bias,
-                }
-            )
-        all_rows.append(rows)
+        for g, unit in zip(G, units, strict=True)
+    ]
     return std, all_rows
