@@ -54,7 +54,10 @@ class Camera(eqx.Module):
     - `fx_px, fy_px`: focal lengths in pixels.
     - `cx_px, cy_px`: principal point in pixels (OpenCV pixel-centre origin).
     - `dist`: (k1, k2, p1, p2, k3), OpenCV's 5-term model.
-    - `width_px, height_px`: image size the intrinsics refer to (static).
+    - `width_px, height_px`: image size the intrinsics refer to. Leaves, not
+      static fields: a static field is part of every jitted function's cache
+      key, so each new photo size traced and compiled the whole estimator
+      again; traced code never reads them (under jit they are int tracers).
     """
 
     fx_px: Float[Array, ""]
@@ -62,8 +65,8 @@ class Camera(eqx.Module):
     cx_px: Float[Array, ""]
     cy_px: Float[Array, ""]
     dist: Float[Array, 5]
-    width_px: int = eqx.field(static=True)
-    height_px: int = eqx.field(static=True)
+    width_px: int
+    height_px: int
 
     @property
     def K(self) -> Float[Array, "3 3"]:

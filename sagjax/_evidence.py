@@ -20,6 +20,12 @@ square tiles (64 px) that a band around the candidate curves touches, each
 with a one-pixel apron so bilinear sampling never crosses a tile; an index
 grid maps image tiles to stored tiles (0 = a shared all-zero tile). The tile
 array is padded to a power of two so that jit sees few distinct shapes.
+
+Shapes that jitted code sees are bucketed (`bucket_px`): the index grid sent
+to the device is padded with zeros (slot 0, the all-zero tile) to at least
+128 x 128 tiles, one shape for every photo up to 8192 px a side, and a dense
+map is zero-padded with its own size passed along (`sample_dense`'s
+`shape_px`), so photos of different sizes share one compiled computation.
 """
 
 from __future__ import annotations
@@ -37,6 +43,21 @@ from . import _aot
 TILE_PX = 64
 _APRON = 1
 _EDGE_WEIGHT = 2.0
+# The index grid on the device: 128 x 128 tiles (64 KB of int32) hold a photo
+# of up to 8192 x 8192 px, so 2-25 MP photos of any size or orientation share
+# one shape; a larger photo gets the next power of two.
+INDEX_MIN_TILES = 128
+
+
+def bucket_px(n: int, minimum: int) -> int:
+    """The size jitted code sees for an axis of length `n`: the smallest
+    power of two >= max(n, minimum)."""
+    return 1 << max(int(n) - 1, int(minimum) - 1, 0).bit_length()
+
+
+def pad_to(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """`a` zero-padded at the high end of each axis to `shape`."""
+    return np.pad(a, [(0, s - n) for s, n in zip(shape, a.shape, strict=True)])
 
 # ----------------------------------------------------------------------------
 # The paper's filter bank (eq. 17).
@@ -159,7 +180,12 @@ class TiledMap:
     n_used: int
 
     def arrays(self):
-        return _aot.to_device(self.index), _aot.to_device(self.tiles)
+        """(index, tiles) on the device, the index zero-padded to `bucket_px`
+        (`INDEX_MIN_TILES`): a padded entry is slot 0, which reads 0 exactly as
+        a point off the grid does (`sample_tiled`)."""
+        ny, nx = self.index.shape
+        shape = (bucket_px(ny, INDEX_MIN_TILES), bucket_px(nx, INDEX_MIN_TILES))
+        return _aot.to_device(pad_to(self.index, shape)), _aot.to_device(self.tiles)
 
     def lookup_int(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """Values at integer pixels (NumPy); 0 outside the image or stored tiles."""
@@ -267,8 +293,8 @@ def _crop_reflect(img: np.ndarray, y0: int, y1: int, x0: int, x1: int) -> np.nda
 # Sub-pixel sampling in JAX (differentiable in the point positions).
 
 
-def _bilinear(img, x, y):
-    h, w = img.shape[-2], img.shape[-1]
+def _bilinear(img, x, y, h, w):
+    """Bilinear samples of img[..., :h, :w] (h, w may be traced)."""
     x0 = jnp.floor(x)
     y0 = jnp.floor(y)
     fx, fy = x - x0, y - y0
@@ -281,12 +307,15 @@ def _bilinear(img, x, y):
     return (v00 * (1 - fx) + v01 * fx) * (1 - fy) + (v10 * (1 - fx) + v11 * fx) * fy
 
 
-def sample_dense(img: jnp.ndarray, pts_px: jnp.ndarray) -> jnp.ndarray:
-    """Bilinear samples of a dense map at points (N x 2, x/y); 0 outside."""
-    h, w = img.shape
+def sample_dense(img: jnp.ndarray, pts_px: jnp.ndarray, shape_px=None) -> jnp.ndarray:
+    """Bilinear samples of a dense map at points (N x 2, x/y); 0 outside.
+
+    `shape_px` (h, w), possibly traced: the map's own size when `img` is that
+    map zero-padded (`pad_to`); samples then never read the padding."""
+    h, w = img.shape if shape_px is None else (shape_px[0], shape_px[1])
     x, y = pts_px[:, 0], pts_px[:, 1]
     inside = (x >= 0) & (y >= 0) & (x <= w - 1) & (y <= h - 1)
-    return jnp.where(inside, _bilinear(img, x, y), 0.0)
+    return jnp.where(inside, _bilinear(img, x, y, h, w), 0.0)
 
 
 def sample_tiled(index: jnp.ndarray, tiles: jnp.ndarray, pts_px: jnp.ndarray) -> jnp.ndarray:

@@ -109,8 +109,11 @@ def fit_paper(
     x_lo, x_hi = np.sort(np.asarray(ends_px)[:, 0])
     cols = np.arange(int(np.ceil(x_lo)), int(np.floor(x_hi)) + 1, dtype=np.float64)
     n_cols = len(cols)
-    # Fixed shapes for jit: columns padded to the image width, a-chunks to `chunk`.
-    cols_pad = np.concatenate([cols, np.full(W - n_cols, cols[-1])]) if n_cols < W else cols
+    # Fixed shapes for jit: columns padded (last column repeated) to the image
+    # width's bucket (a power of two >= 1024: 2-25 MP photos share 2048, 4096
+    # or 8192 columns), a-chunks to `chunk`.
+    n_cols_pad = ev.bucket_px(W, 1024)
+    cols_pad = np.concatenate([cols, np.full(n_cols_pad - n_cols, cols[-1])])
     distorted = camera.has_distortion
 
     def pixels(a_chunk):
@@ -151,16 +154,16 @@ def fit_paper(
         J[i : i + chunk] = G.lookup_int(r, c).sum(axis=1)
     best = int(np.argmax(J))
     a_best = float(a_values[best])
-    # The curve of a*, one point per image column (fixed shape: no retrace).
+    # The curve of a*, one point per image column, computed on the padded
+    # columns' shape (no retrace) and cut back to W points.
     dense_cols = np.linspace(x_lo, x_hi, W)
-    rows_best = _rows_for(camera, ends, ranges, jnp.full(chunk, a_best), jnp.asarray(dense_cols))
+    dense_pad = jnp.asarray(np.concatenate([dense_cols, np.full(n_cols_pad - W, x_hi)]))
+    rows_best = _rows_for(camera, ends, ranges, jnp.full(chunk, a_best), dense_pad)
     if distorted:
-        cx_, ry_ = _to_image(
-            camera, jnp.broadcast_to(jnp.asarray(dense_cols), rows_best.shape), rows_best
-        )
-        curve = np.stack([np.asarray(cx_)[0], np.asarray(ry_)[0]], axis=1)
+        cx_, ry_ = _to_image(camera, jnp.broadcast_to(dense_pad, rows_best.shape), rows_best)
+        curve = np.stack([np.asarray(cx_)[0, :W], np.asarray(ry_)[0, :W]], axis=1)
     else:
-        curve = np.stack([dense_cols, np.asarray(rows_best)[0]], axis=1)
+        curve = np.stack([dense_cols, np.asarray(rows_best)[0, :W]], axis=1)
     t_total = time.perf_counter() - t_start
     return PaperFit(
         timings_s={"evidence": t_ev, "search": t_total - t_ev},

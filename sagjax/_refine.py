@@ -102,6 +102,37 @@ def n_samples_for(width_px: int, height_px: int, spacing_px: float = 0.8) -> int
     return int(min(max(256 * math.ceil(n / 256), 256), 16384))
 
 
+def padded_count(n: int) -> int:
+    """Room for `n` curve samples in jitted code: the next 2^j or 1.5 x 2^j
+    (at least 64). Counts that depend on the photo's size (`n_samples_for`,
+    multiples of 256) then share a few compiled computations: 3072, 4096,
+    6144, 8192 and 12288 hold every 2-25 MP photo's full-resolution count,
+    at most 1.5x the samples computed (the padding repeats t = 1, see
+    `Samples`)."""
+    n = max(int(n), 64)
+    p = 1 << (n - 1).bit_length()  # the power of two >= n
+    return 3 * p // 4 if 3 * p // 4 >= n else p
+
+
+class Samples(eqx.Module):
+    """`n` samples evenly spaced in t, t = i / (n - 1) as `jnp.linspace(0, 1, n)`,
+    stored in `size` >= n slots (`padded_count`); the last size - n repeat t = 1,
+    so they are copies of the curve's end point: zero-length segments that
+    `curve_fitness` gives no weight. `n` is data and `size` static, so all
+    counts of one size share a compiled computation."""
+
+    n: jax.Array  # int scalar
+    size: int = eqx.field(static=True)
+
+    def t(self) -> jax.Array:
+        i = jnp.arange(self.size, dtype=jnp.result_type(float))
+        return jnp.minimum(i / (self.n - 1).astype(i.dtype), 1.0)
+
+
+def curve_samples(n: int) -> Samples:
+    return Samples(_aot.to_device(np.int32(n)), padded_count(n))
+
+
 # Along-curve sample spacing of the smoothed fitness, in the map's own pixels:
 # the maps vary on the scale of their smoothing (>= 1 px), so a trapezoid rule
 # at ~0.75 sigma is exact to well below the evidence noise, and the BFGS
@@ -124,15 +155,17 @@ class Maps(eqx.Module):
     map's own background level (`SAT_OVER_BACKGROUND` x its median).
     """
 
-    dense: jax.Array | None
+    dense: jax.Array | None  # zero-padded to DENSE_MIN_PX (`dense_maps`)
     scale: float  # full px per dense px
     index: jax.Array | None
     tiles: jax.Array | None
     sat: jax.Array
+    dense_shape_px: jax.Array | None = None  # (h, w) of `dense` before the padding
 
     def sample(self, pts_px):
         if self.dense is not None:
-            return ev.sample_dense(self.dense, (pts_px + 0.5) / self.scale - 0.5)
+            pts = (pts_px + 0.5) / self.scale - 0.5
+            return ev.sample_dense(self.dense, pts, self.dense_shape_px)
         return ev.sample_tiled(self.index, self.tiles, pts_px)
 
 
@@ -149,9 +182,21 @@ def _saturation(values: np.ndarray) -> float:
     return float(SAT_OVER_BACKGROUND * max(np.median(v) if v.size else 1.0, 1e-3))
 
 
+# The reduced map on the device: 2048 x 2048 float32 (16 MB) holds every
+# reduced photo (longer side <= COARSE_TARGET_PX), so all photos share one shape.
+DENSE_MIN_PX = 2048
+
+
 def dense_maps(response: np.ndarray, scale: float) -> Maps:
+    h, w = response.shape
+    shape = (ev.bucket_px(h, DENSE_MIN_PX), ev.bucket_px(w, DENSE_MIN_PX))
     return Maps(
-        _aot.to_device(response), float(scale), None, None, _aot.to_device(_saturation(response))
+        _aot.to_device(ev.pad_to(np.asarray(response, np.float32), shape)),
+        float(scale),
+        None,
+        None,
+        _aot.to_device(_saturation(response)),
+        _aot.to_device(np.array([h, w], np.int32)),
     )
 
 
@@ -161,14 +206,25 @@ def tiled_maps(tm: ev.TiledMap) -> Maps:
 
 
 def curve_fitness(maps: Maps, pts_px: jax.Array) -> jax.Array:
-    """Arc-length-weighted mean evidence along a polyline (N x 2, full px)."""
+    """Arc-length-weighted mean evidence along a polyline (N x 2, full px).
+    Repeated points (a `Samples` padding) weigh nothing."""
     vals = maps.sat * jnp.tanh(maps.sample(pts_px) / maps.sat)
-    seg = jnp.linalg.norm(jnp.diff(pts_px, axis=0), axis=1)
+    d2 = jnp.sum(jnp.diff(pts_px, axis=0) ** 2, axis=1)
+    # The length, with a zero (not NaN) gradient at a zero-length segment.
+    seg = jnp.where(d2 > 0, jnp.sqrt(jnp.where(d2 > 0, d2, 1.0)), 0.0)
     w = jnp.concatenate([seg[:1], seg[1:] + seg[:-1], seg[-1:]]) * 0.5
     return jnp.sum(vals * w) / jnp.maximum(jnp.sum(w), 1e-9)
 
 
 _fitness_jit = _aot.jit(curve_fitness)
+
+
+def fitness_of_curve(maps: Maps, curve_px: np.ndarray) -> float:
+    """`curve_fitness` of a curve of any length, padded (its end point repeated)
+    to `padded_count` points so that lengths share a compiled computation."""
+    curve = np.asarray(curve_px, np.float64)
+    pad = padded_count(len(curve)) - len(curve)
+    return float(_fitness_jit(maps, _aot.to_device(np.pad(curve, ((0, pad), (0, 0)), mode="edge"))))
 
 
 class Span(eqx.Module):
@@ -180,24 +236,24 @@ class Span(eqx.Module):
     pitch_deg: jax.Array
 
 
-@_aot.jit(static_argnames=("model", "n"))
-def span_curve(model: str, camera: Camera, span: Span, k, n: int):
-    t = jnp.linspace(0.0, 1.0, n)
+@_aot.jit(static_argnames=("model",))
+def span_curve(model: str, camera: Camera, span: Span, k, samples: Samples):
+    """The image curve (samples.size x 2 px; rows from samples.n on repeat the end)."""
     return image_curve_px(
-        model, camera, span.ends_px, span.ranges_m, k, t, span.roll_deg, span.pitch_deg
+        model, camera, span.ends_px, span.ranges_m, k, samples.t(), span.roll_deg, span.pitch_deg
     )
 
 
 GRID_BATCH = 64  # curves per lax.map batch in the grid
 
 
-@_aot.jit(static_argnames=("model", "n"))
-def grid_fitness(model: str, camera: Camera, span: Span, maps: Maps, k_values, n: int):
+@_aot.jit(static_argnames=("model",))
+def grid_fitness(model: str, camera: Camera, span: Span, maps: Maps, k_values, samples: Samples):
     """Fitness of each k with the ends as given (vectorised over k in batches:
     a single vmap over all ~300 curves streams ~100 MB of float64
     intermediates through memory and runs ~1.7x slower on a CPU)."""
     return jax.lax.map(
-        lambda k: curve_fitness(maps, span_curve(model, camera, span, k, n)),
+        lambda k: curve_fitness(maps, span_curve(model, camera, span, k, samples)),
         k_values,
         batch_size=GRID_BATCH,
     )
@@ -223,7 +279,7 @@ _aot.register_constant_node(
 )
 
 
-@_aot.jit(static_argnames=("model", "n", "max_steps"))
+@_aot.jit(static_argnames=("model", "max_steps"))
 def refine(
     model: str,
     camera: Camera,
@@ -234,7 +290,7 @@ def refine(
     click_sigma_px,
     k_per_px,
     sigma_px,
-    n: int,
+    samples: Samples,
     max_steps: int = 64,
 ):
     """BFGS over (k, end offsets) from the seed `span.ends_px`, k0.
@@ -260,7 +316,7 @@ def refine(
     def fitness_of(u):
         k, off = unpack(u)
         s = eqx.tree_at(lambda s: s.ends_px, span, ends_clicked + off)
-        return curve_fitness(maps, span_curve(model, camera, s, k, n))
+        return curve_fitness(maps, span_curve(model, camera, s, k, samples))
 
     u0 = jnp.concatenate([jnp.zeros(1), u_off0.ravel()])
     J0 = fitness_of(u0)
@@ -856,9 +912,9 @@ class _Problem:
         # solver: a weak-typed scalar is another signature (another trace,
         # another compiled computation) for the same numbers.
         k = _aot.to_device(np.float64(k))
-        return np.asarray(
-            span_curve(self.model, self.camera, self.with_ends(ends_px), k, n or self.n)
-        )
+        n = n or self.n
+        curve = span_curve(self.model, self.camera, self.with_ends(ends_px), k, curve_samples(n))
+        return np.asarray(curve)[:n]
 
     def bfgs(self, maps: Maps, k_seed, ends_seed, n_pts: int, sigma_map_px: float) -> RefineOut:
         out = refine(
@@ -871,7 +927,7 @@ class _Problem:
             self.sigma,
             self.k_per_px,
             _aot.to_device(np.float64(sigma_map_px)),
-            n_pts,
+            curve_samples(n_pts),
         )
         self.iterations.append(int(out.steps))
         self.codes.append(_result_name(out.result))
@@ -907,7 +963,11 @@ def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
     ratios = GRID_RATIO if grid_ratio is None else np.asarray(grid_ratio)
     k_grid = k_from_sag_ratio(p.model, ratios, p.q)
     n_coarse = n_samples_for(int(W / f), int(H / f), COARSE_SPACING_PX)
-    J = np.asarray(grid_fitness(p.model, p.camera, p.span, coarse, _aot.to_device(k_grid), n_coarse))
+    J = np.asarray(
+        grid_fitness(
+            p.model, p.camera, p.span, coarse, _aot.to_device(k_grid), curve_samples(n_coarse)
+        )
+    )
     best = int(np.argmax(J))
     # Rivals must differ by more than ~3 reduced pixels at mid-span.
     rival_idx, rival = _rival_peak(ratios, J, best, 3.0 * f / max(p.chord_px, 1.0))
@@ -971,7 +1031,7 @@ def _polish_on_wire(p: _Problem, fine: Maps, k, ends_px, width_px: float):
     (k, ends, curve, stations, info); the polish is kept unless it clearly
     loses evidence or leaves the click bound."""
     curve = p.curve(k, ends_px)
-    J_before = float(_fitness_jit(fine, _aot.to_device(curve)))
+    J_before = fitness_of_curve(fine, curve)
     stations = analyse_stations(fine, curve, width_px=width_px, loc=p.loc)
     info = {"applied": False}
     if stations.supported.sum() < 10:
@@ -1003,7 +1063,7 @@ def _polish_on_wire(p: _Problem, fine: Maps, k, ends_px, width_px: float):
     p.iterations.append(int(steps))
     p.codes.append(_result_name(res))
     p_curve = p.curve(k_p, e_p)
-    J_p = float(_fitness_jit(fine, _aot.to_device(p_curve)))
+    J_p = fitness_of_curve(fine, p_curve)
     clicked = np.asarray(p.span.ends_px)
     bound_ok = bool(
         np.all(np.abs(np.asarray(e_p) - clicked) <= END_BOUND_SIGMAS * p.click_sigma_px)
@@ -1039,7 +1099,9 @@ def _sweep_seeds(p: _Problem, fine: Maps, k0: float, ends_px, reach_px: float) -
     ks = k_from_sag_ratio(p.model, ratios, p.q)
     n_fine = n_samples_for(p.gray.shape[1], p.gray.shape[0], FINE_SPACING_PX)
     J = np.asarray(
-        grid_fitness(p.model, p.camera, p.with_ends(ends_px), fine, _aot.to_device(ks), n_fine)
+        grid_fitness(
+            p.model, p.camera, p.with_ends(ends_px), fine, _aot.to_device(ks), curve_samples(n_fine)
+        )
     )
     peaks = _local_maxima(np.concatenate([[-np.inf], J, [-np.inf]])) - 1
     peaks = peaks[J[peaks] >= HYP_MIN_SHARE * max(J.max(), 1e-12)]
@@ -1066,7 +1128,7 @@ def _hypothesis(p: _Problem, fine: Maps, k, ends_px, source: str) -> Hypothesis:
         k=k,
         ends_px=ends,
         curve_px=curve,
-        fitness=float(_fitness_jit(fine, jnp.asarray(curve))),
+        fitness=fitness_of_curve(fine, curve),
         stations=stations,
         polish=info,
         end_shift_sigmas=shift,
@@ -1264,7 +1326,7 @@ def _refine_fit(p: _Problem, seed, fine: Maps, station_tiles, hyps, choice, arou
     win = hyps[choice.index]
     # "Before" = the grid's best curve through the clicked ends, on the same map
     # as "after", so the two numbers compare.
-    grid_seed = span_curve(p.model, p.camera, p.span, jnp.asarray(seed.grid_k[seed.grid_best]), p.n)
+    grid_seed = p.curve(seed.grid_k[seed.grid_best], p.span.ends_px)
     summary = {
         key: float(v)
         for key, v in span_summary(
@@ -1285,7 +1347,7 @@ def _refine_fit(p: _Problem, seed, fine: Maps, station_tiles, hyps, choice, arou
         ends_px=win.ends_px,
         curve_px=win.curve_px,
         fitness=win.fitness,
-        fitness_seed=float(_fitness_jit(fine, grid_seed)),
+        fitness_seed=fitness_of_curve(fine, grid_seed),
         grid_ratio=seed.grid_ratio,
         grid_fitness=seed.grid_fitness,
         grid_best=seed.grid_best,

@@ -89,7 +89,7 @@ def test_grad_of_fitness_matches_finite_differences():
             s = RF.Span(
                 span.ends_px + x[1:].reshape(2, 2), span.ranges_m, span.roll_deg, span.pitch_deg
             )
-            return RF.curve_fitness(maps, RF.span_curve("catenary", cam, s, x[0], 2048))
+            return RF.curve_fitness(maps, RF.span_curve("catenary", cam, s, x[0], RF.curve_samples(2048)))
 
         # Slightly off the optimum, where the gradient is not ~0.
         x0 = jnp.array([m.fit.k * 1.002, 0.4, -0.3, 0.2, 0.5])
