@@ -26,6 +26,19 @@ def paper_view(row: int, image_scale: float = 0.3):
     return scene, decode(scene), rec
 
 
+def padded_view(row: int, extra_px: tuple[int, int] = (48, 40)):
+    """`paper_view(row)` with its photo extended by `extra_px` (columns, rows)
+    of replicated border at the right and bottom: another image size, the
+    same camera geometry (the principal point does not move). 48 x 40 px more
+    keeps every shape jitted code sees in the same bucket as the original's
+    (`_evidence.bucket_px`, `_refine.padded_count`)."""
+    scene, img, rec = paper_view(row)
+    dx, dy = extra_px
+    big = cv2.copyMakeBorder(img, 0, dy, 0, dx, cv2.BORDER_REPLICATE)
+    camera = dict(rec["camera"], width=img.shape[1] + dx, height=img.shape[0] + dy)
+    return scene, big, dict(rec, camera=camera)
+
+
 # One field span of a single wire, 700 x 525 px (scale 0.35 of the default
 # SceneSpec): what test_uncertainty.py and test_engineering.py both measure
 # (render seed 5), so JAX compiles once for the two.

@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scenes import paper_view
+from scenes import padded_view, paper_view
 
 import sagjax
 from sagjax import _aot
@@ -151,8 +151,9 @@ def test_under_a_trace_the_plain_function_is_inlined(folder):
 
 def test_measurement_through_artifacts_equals_the_plain_path(folder):
     """The whole refine measurement, written then read back as a fresh process
-    would, gives bit-identical numbers; a second record of the same size then
-    compiles nothing; the caller's x64 flag is never touched."""
+    would, gives bit-identical numbers; a second record of the same size, and
+    one of another size in the same buckets, then compile and export nothing;
+    the caller's x64 flag is never touched."""
     _, img, rec = paper_view(0)
     _, img2, rec2 = paper_view(1)
     x64 = jax.config.read("jax_enable_x64")
@@ -171,4 +172,10 @@ def test_measurement_through_artifacts_equals_the_plain_path(folder):
         assert m.sag_std_m == plain.sag_std_m
         np.testing.assert_array_equal(m.curve_px, plain.curve_px)
     assert _compiles(lambda: sagjax.measure(rec2, image=img2, uncertainty="linear")) == 0
+    # A photo of another size whose shapes fall in the same buckets: the same
+    # artifacts, nothing exported or compiled.
+    _, img3, rec3 = padded_view(1)
+    assert img3.shape != img.shape
+    assert _compiles(lambda: sagjax.measure(rec3, image=img3, uncertainty="linear")) == 0
+    assert len(list(folder.glob(f"*{_aot.SUFFIX}"))) == n_files
     assert jax.config.read("jax_enable_x64") == x64

@@ -93,6 +93,42 @@ def test_sampling_bilinear_and_gradient():
         assert float(ev.sample_dense(jnp.asarray(img), jnp.array([[-3.0, 5.0]]))[0]) == 0.0
 
 
+def test_padding_for_jit_buckets_changes_no_sample():
+    """The index padded to its bucket (`TiledMap.arrays`) and a dense map padded
+    with its size passed give the unpadded samples and gradients exactly, at
+    points inside, on the last row and column, in the partial last tile and
+    off the image on every side."""
+    rng = np.random.default_rng(2)
+    img = rng.normal(0, 1, (130, 200)).astype(np.float32)
+    keys = np.array([[iy, ix] for iy in range(3) for ix in range(4) if (iy + ix) % 3])
+    tm = ev.build_tiled_map(img, keys, lambda c: c.copy(), 0)
+    index, tiles = tm.arrays()
+    assert index.shape == (ev.INDEX_MIN_TILES, ev.INDEX_MIN_TILES) != tm.index.shape
+    padded = jnp.asarray(ev.pad_to(img, (256, 512)))
+    edge = [[199.0, 129.0], [199.0, 60.2], [80.4, 129.0], [198.7, 128.6]]
+    off = [[-0.5, 40.0], [50.0, -2.0], [230.5, 70.0], [70.0, 170.0], [300.0, 300.0], [-9.0, -9.0]]
+    pts = np.concatenate([rng.uniform([0, 0], [200, 130], (40, 2)), edge, off])
+    with jax.enable_x64(True):
+        pts = jnp.asarray(pts)
+        tiled = [(index, tiles), (jnp.asarray(tm.index), tiles)]
+        a, b = (ev.sample_tiled(i, t, pts) for i, t in tiled)
+        np.testing.assert_array_equal(a, b)
+        ga, gb = (jax.grad(lambda q, i=i, t=t: ev.sample_tiled(i, t, q).sum())(pts) for i, t in tiled)
+        np.testing.assert_array_equal(ga, gb)
+        shape = jnp.array([130, 200], jnp.int32)
+        c, d = ev.sample_dense(padded, pts, shape), ev.sample_dense(jnp.asarray(img), pts)
+        np.testing.assert_array_equal(c, d)
+        assert np.all(np.asarray(d)[-len(off) :] == 0.0)
+        gc = jax.grad(lambda q: ev.sample_dense(padded, q, shape).sum())(pts)
+        gd = jax.grad(lambda q: ev.sample_dense(jnp.asarray(img), q).sum())(pts)
+        np.testing.assert_array_equal(gc, gd)
+
+
+def test_bucket_sizes():
+    assert [ev.bucket_px(n, 128) for n in (1, 94, 128, 129)] == [128, 128, 128, 256]
+    assert ev.bucket_px(1706, 1024) == 2048
+
+
 def test_tiles_near_points_covers_band():
     pts = np.column_stack([np.linspace(10, 900, 500), np.linspace(300, 320, 500)])
     keys = ev.tiles_near_points(pts, 20.0, (600, 1000))

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scenes import curve_rms_px, paper_view
+from scenes import curve_rms_px, padded_view, paper_view
 
 import sagjax
 from sagjax import _refine as RF
@@ -127,6 +127,54 @@ def test_no_xla_compilation_on_a_second_record_of_the_same_size(method):
     finally:
         _COMPILES["on"] = False
     assert _COMPILES["n"] == 0
+
+
+@pytest.mark.parametrize("method", ["refine", "paper"])
+def test_no_xla_compilation_for_another_photo_size_in_the_same_bucket(method):
+    """Photos of different sizes share compiled code when the shapes sent to
+    jitted code fall in one bucket (tile index, reduced map, curve sample
+    counts, camera size as data): a crew's photo of a new size costs no
+    compilation."""
+    _, img, rec = paper_view(0)
+    _, img2, rec2 = padded_view(1)
+    assert img2.shape != img.shape
+    sagjax.measure(rec, image=img, method=method)
+    _COMPILES.update(on=True, n=0)
+    try:
+        m2 = sagjax.measure(rec2, image=img2, method=method)
+    finally:
+        _COMPILES["on"] = False
+    assert _COMPILES["n"] == 0
+    assert m2.diagnostics["image_size_px"] == [img2.shape[1], img2.shape[0]]
+
+
+def test_padded_curve_samples_change_no_fitness():
+    """`Samples` padded beyond n (the end point repeated) give the fitness and
+    its gradient of the unpadded n samples, and the same first n points."""
+    _, img, rec = paper_view(0)
+    m = sagjax.measure(rec, image=img)
+    n = 2500
+    padded = RF.curve_samples(n)
+    assert padded.size > n
+    with jax.enable_x64(True):
+        cam = camera_from_dict(rec["camera"])
+        span = RF.Span(
+            jnp.asarray(m.ends_px), jnp.asarray(rec["ranges_m"], float), jnp.asarray(0.0), jnp.asarray(0.0)
+        )
+        exact = RF.Samples(jnp.asarray(n, jnp.int32), n)
+
+        def f(k, samples):
+            return RF.curve_fitness(m.fit.fine_maps, RF.span_curve("catenary", cam, span, k, samples))
+
+        k = jnp.asarray(m.fit.k * 1.002)
+        np.testing.assert_allclose(
+            RF.span_curve("catenary", cam, span, k, padded)[:n],
+            RF.span_curve("catenary", cam, span, k, exact),
+            rtol=1e-14,
+        )
+        (va, ga), (vb, gb) = (jax.value_and_grad(f)(k, s) for s in (padded, exact))
+    assert float(va) > 0 and np.isfinite(float(ga)) and float(ga) != 0.0
+    np.testing.assert_allclose([va, ga], [vb, gb], rtol=1e-12)
 
 
 def test_no_recompilation_for_same_image_size():
