@@ -9,7 +9,10 @@ records the wall time, the number of XLA compilations (eager ops included)
 and the names of the jitted functions that compiled (`jax_log_compiles`).
 
 Run: `python benchmarks/new_sizes.py [--scales 1.2,1.25,...] [--name NAME]`.
-Results: results/<NAME>.json and .md (default NAME: new_sizes).
+Results: results/<NAME>.json and .md (default NAME: new_sizes). Another tree's
+sagjax for a before/after: `PYTHONPATH=/path/to/main python
+benchmarks/new_sizes.py --name new_sizes_main` (the files name the sagjax and
+commit measured).
 """
 
 from __future__ import annotations
@@ -100,9 +103,14 @@ def main(argv=None) -> int:
             f"{n_compiles[0]:3d} compilations  {m.status:8s} sag {m.sag_m}  {' '.join(names)}",
             flush=True,
         )
+    # The sagjax measured: PYTHONPATH may pick another tree than this script's.
+    src = Path(sagjax.__file__).resolve().parent
     try:
         rev = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False
+            ["git", "-C", str(src), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=False,
         ).stdout.strip()
     except OSError:
         rev = "?"
@@ -115,8 +123,15 @@ def main(argv=None) -> int:
         )
     write_results(
         args.name,
-        {"git_rev": rev, "scales": scales, "seed": args.seed, "rows": rows},
-        f"Commit {rev}. Sizes measured in this order, one process: the first compiles.\n\n" + md,
+        {
+            "git_rev": rev,
+            "sagjax_path": str(src),
+            "scales": scales,
+            "seed": args.seed,
+            "rows": rows,
+        },
+        f"sagjax from {src} at commit {rev}. Sizes measured in this order, one process: the first compiles.\n\n"
+        + md,
         rerun=f"python benchmarks/new_sizes.py --scales {args.scales} --name {args.name}",
     )
     return 0

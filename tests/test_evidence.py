@@ -113,7 +113,9 @@ def test_padding_for_jit_buckets_changes_no_sample():
         tiled = [(index, tiles), (jnp.asarray(tm.index), tiles)]
         a, b = (ev.sample_tiled(i, t, pts) for i, t in tiled)
         np.testing.assert_array_equal(a, b)
-        ga, gb = (jax.grad(lambda q, i=i, t=t: ev.sample_tiled(i, t, q).sum())(pts) for i, t in tiled)
+        ga, gb = (
+            jax.grad(lambda q, i=i, t=t: ev.sample_tiled(i, t, q).sum())(pts) for i, t in tiled
+        )
         np.testing.assert_array_equal(ga, gb)
         shape = jnp.array([130, 200], jnp.int32)
         c, d = ev.sample_dense(padded, pts, shape), ev.sample_dense(jnp.asarray(img), pts)

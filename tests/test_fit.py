@@ -89,7 +89,9 @@ def test_grad_of_fitness_matches_finite_differences():
             s = RF.Span(
                 span.ends_px + x[1:].reshape(2, 2), span.ranges_m, span.roll_deg, span.pitch_deg
             )
-            return RF.curve_fitness(maps, RF.span_curve("catenary", cam, s, x[0], RF.curve_samples(2048)))
+            return RF.curve_fitness(
+                maps, RF.span_curve("catenary", cam, s, x[0], RF.curve_samples(2048))
+            )
 
         # Slightly off the optimum, where the gradient is not ~0.
         x0 = jnp.array([m.fit.k * 1.002, 0.4, -0.3, 0.2, 0.5])
@@ -159,12 +161,17 @@ def test_padded_curve_samples_change_no_fitness():
     with jax.enable_x64(True):
         cam = camera_from_dict(rec["camera"])
         span = RF.Span(
-            jnp.asarray(m.ends_px), jnp.asarray(rec["ranges_m"], float), jnp.asarray(0.0), jnp.asarray(0.0)
+            jnp.asarray(m.ends_px),
+            jnp.asarray(rec["ranges_m"], float),
+            jnp.asarray(0.0),
+            jnp.asarray(0.0),
         )
         exact = RF.Samples(jnp.asarray(n, jnp.int32), n)
 
         def f(k, samples):
-            return RF.curve_fitness(m.fit.fine_maps, RF.span_curve("catenary", cam, span, k, samples))
+            return RF.curve_fitness(
+                m.fit.fine_maps, RF.span_curve("catenary", cam, span, k, samples)
+            )
 
         k = jnp.asarray(m.fit.k * 1.002)
         np.testing.assert_allclose(
