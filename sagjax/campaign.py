@@ -23,7 +23,7 @@ conductor in a Parquet table, plus a summary figure beside it
   flight, and the next run folds the journal into the table first.
 - **Workers.** Each worker keeps JAX on the CPU and uses the persistent
   compilation cache (`sagjax.cli.enable_compilation_cache`), so a worker
-  compiles the estimator once per image size (and a second worker on the
+  compiles the estimator once per image-size bucket (and a second worker on the
   same machine loads what the first compiled). Records are submitted grouped
   by image size for the same reason.
 - **The cluster does not change the science**: a worker runs the same
