@@ -37,6 +37,7 @@ import hashlib
 import importlib.util
 import inspect
 import os
+import platform
 import re
 import threading
 from collections.abc import Callable
@@ -47,11 +48,15 @@ import jax
 
 FORMAT = b"sagjax-export-1"  # bump when the file layout or the key changes
 SUFFIX = ".jaxexport"
+EXE_FORMAT = b"sagjax-executable-1"
+EXE_SUFFIX = ".jaxexe"
 
 _state: dict[str, Any] = {"folder": None}
 _lock = threading.Lock()
 # key -> jitted call of the deserialized computation, or None (plain path).
 _loaded: dict[str, Callable | None] = {}
+# keys whose loaded call has run once to completion (see `Exportable.__call__`).
+_verified: set[str] = set()
 
 
 def set_folder(path: str | os.PathLike | None) -> bool:
@@ -120,12 +125,12 @@ def _read(path: Path, key: str):
         return None
 
 
-def _write(path: Path, key: str, payload: bytes) -> None:
+def _write(path: Path, key: str, payload: bytes, fmt: bytes = FORMAT) -> None:
     """Write atomically (a reader never sees half a file); an unwritable folder is no error."""
     tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_bytes(FORMAT + b" " + key.encode() + b"\n" + payload)
+        tmp.write_bytes(fmt + b" " + key.encode() + b"\n" + payload)
         os.replace(tmp, path)
     except OSError:
         try:
@@ -149,6 +154,147 @@ def _unguaranteed_targets(message: str) -> list[str]:
     if "custom calls whose targets have no compatibility guarantees" not in message:
         return []
     return sorted(set(re.findall(r"stablehlo\.custom_call @(\w+)\(", message)))
+
+
+# ----------------------------------------------------------------------------
+# Compiled executables beside the exported computations.
+#
+# Calling an `Exported` still lowers it to MLIR (its StableHLO is read back,
+# verified and wrapped in a jit) and hashes the module for JAX's persistent
+# cache, whose entry is then read: ~25 ms a computation before its executable
+# loads, ~0.5 s of a cold command line. `jax.experimental.serialize_executable`
+# writes the XLA executable itself, and reading it back skips all of that.
+
+
+@functools.cache
+def _machine() -> str:
+    """The processor a CPU executable was compiled for: XLA targets the host's
+    instruction set, so a cache folder copied to another machine must not run
+    code whose instructions that CPU lacks (it compiles afresh instead)."""
+    try:
+        info = Path("/proc/cpuinfo").read_text(errors="replace").splitlines()
+    except OSError:
+        info = []
+    wanted = ("vendor_id", "model name", "flags", "Features", "CPU implementer", "CPU part")
+    lines = sorted({line for line in info if line.startswith(wanted)})
+    parts = [platform.machine(), platform.processor(), platform.platform(), *lines]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()
+
+
+def _executable_key(key: str) -> str:
+    return hashlib.sha256(f"{EXE_FORMAT.decode()}\n{key}\n{_machine()}".encode()).hexdigest()
+
+
+def _executable_path(exported_path: Path) -> Path:
+    return exported_path.with_suffix(EXE_SUFFIX)
+
+
+@functools.cache
+def _custom_calls_ready() -> bool:
+    """Fill jaxlib's LAPACK function table, which it otherwise fills while
+    lowering a linear-algebra op: an executable read back without lowering
+    would call through empty pointers (a segfault in lineax's QR solve). A
+    jaxlib without this hook gets no executables read back."""
+    try:
+        from jax._src.lib import lapack
+
+        lapack._lapack.initialize()
+    except Exception:
+        return False
+    return True
+
+
+# Custom-call targets an executable may contain and still be read back: XLA's
+# own, and LAPACK's once `_custom_calls_ready` has run. Any other (a host
+# callback, a kernel that needs its own set-up) keeps the lowering path.
+_SAFE_TARGET = re.compile(r"lapack_\w+|Sharding|SPMDFullToShardShape|SPMDShardToFullShape")
+
+
+def _custom_call_targets(exported) -> set[str]:
+    text = exported.mlir_module()
+    return set(re.findall(r"custom_call @(\w+)", text)) | set(
+        re.findall(r'call_target_name = "(\w+)"', text)
+    )
+
+
+def _flat_trees(n_in: int, n_out: int):
+    """The argument and result structure of `_flat_jit`: the executable's own."""
+    return jax.tree.structure((tuple(range(n_in)), {})), jax.tree.structure(list(range(n_out)))
+
+
+def _read_executable(path: Path, key: str, n_in: int, n_out: int):
+    """The loaded executable in `path`, or None if absent, corrupt or foreign."""
+    try:
+        blob = path.read_bytes()
+    except OSError:
+        return None
+    head = EXE_FORMAT + b" " + _executable_key(key).encode() + b"\n"
+    if not blob.startswith(head) or not _custom_calls_ready():
+        return None
+    from jax.experimental import serialize_executable
+
+    try:
+        return serialize_executable.deserialize_and_load(
+            blob[len(head) :], *_flat_trees(n_in, n_out)
+        )
+    except Exception:  # corrupt payload: compile again
+        return None
+
+
+def _savable(exported) -> bool:
+    """Whether its executable may be written: only custom calls known to work read back."""
+    try:
+        return all(_SAFE_TARGET.fullmatch(t) for t in _custom_call_targets(exported))
+    except Exception:
+        return False
+
+
+def _fresh_compilation():
+    """A context that compiles without JAX's persistent cache (None: not available).
+
+    An executable that XLA read back from that cache serializes without its
+    kernels (the copy fails with "NOT_FOUND: Function ... fusion not found"
+    when run), so one to be written is compiled afresh. This is a scoped,
+    this-thread-only setting, not the process-wide flag."""
+    try:
+        from jax._src import config
+
+        return config.enable_compilation_cache(False)
+    except Exception:
+        return None
+
+
+def _save_executable(compiled, path: Path, key: str, n_in: int, n_out: int) -> None:
+    """Write `compiled` (its structure checked against what a reader rebuilds)."""
+    from jax.experimental import serialize_executable
+
+    try:
+        payload, in_tree, out_tree = serialize_executable.serialize(compiled)
+    except Exception:  # this executable cannot be serialized: it is used here only
+        return
+    if (in_tree, out_tree) != _flat_trees(n_in, n_out):
+        return
+    _write(path, _executable_key(key), payload, EXE_FORMAT)
+
+
+def _executable(exported, exported_path: Path, key: str, leaves) -> Callable:
+    """A call of `exported` on arguments shaped like `leaves`: its executable
+    read from the folder, or compiled (through JAX's persistent cache) and
+    written there. The executable takes and returns flat lists."""
+    path = _executable_path(exported_path)
+    n_in, n_out = len(leaves), exported.out_tree.num_leaves
+    compiled = _read_executable(path, key, n_in, n_out)
+    if compiled is None:
+        lowered = jax.jit(lambda *xs: jax.tree.leaves(exported.call(*xs))).lower(*leaves)
+        fresh = _fresh_compilation() if _savable(exported) else None
+        if fresh is None:
+            compiled = lowered.compile()
+        else:
+            with fresh:
+                compiled = lowered.compile()
+            _save_executable(compiled, path, key, n_in, n_out)
+    out_tree = exported.out_tree
+    return lambda *xs: jax.tree.unflatten(out_tree, compiled(*xs))
 
 
 class Exportable:
@@ -183,14 +329,19 @@ class Exportable:
         if call is None:
             return self._jitted(*args, **kwargs)
         try:
-            return call(*leaves)
+            out = call(*leaves)
+            if key not in _verified:  # a broken executable fails here, not in the caller
+                jax.block_until_ready(out)
+                _verified.add(key)
+            return out
         except Exception:  # e.g. an artifact XLA rejects: this key takes the plain path now,
             with _lock:  # and the next process exports it afresh
                 _loaded[key] = None
-            try:
-                self._path(key).unlink(missing_ok=True)
-            except OSError:
-                pass
+            for path in (self._path(key), _executable_path(self._path(key))):
+                try:
+                    path.unlink(missing_ok=True)
+                except OSError:
+                    pass
             return self._jitted(*args, **kwargs)
 
     def _path(self, key: str) -> Path:
@@ -205,7 +356,7 @@ class Exportable:
             exported, payload = self._export(statics, treedef, leaves)
             if payload is not None:
                 _write(path, key, payload)
-        call = None if exported is None else jax.jit(exported.call)
+        call = None if exported is None else _executable(exported, path, key, leaves)
         with _lock:
             _loaded[key] = call
         return call
@@ -292,3 +443,4 @@ def clear_memory() -> None:
     """Forget the computations loaded in this process (tests; files stay)."""
     with _lock:
         _loaded.clear()
+        _verified.clear()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
 from pathlib import Path
@@ -479,5 +480,23 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def run() -> None:
+    """The `sagjax` command: `main`, then exit without tearing the interpreter
+    down. With the compilation cache in use, a normal exit spends ~0.4 s (a
+    tenth of a cold `sagjax measure`) in JAX's atexit hook and module teardown
+    freeing the loaded XLA executables, and that teardown has aborted inside
+    XLA before (see the app's Ctrl-C handling). Everything the command writes
+    is closed by then; the output streams and logging are flushed here.
+    In-process callers (tests, the API) use `main`, which returns."""
+    rc = main()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):  # a closed pipe (`sagjax ... | head`): nothing left to say
+        rc = rc or 1
+    logging.shutdown()
+    os._exit(rc)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -172,3 +172,73 @@ def test_measurement_through_artifacts_equals_the_plain_path(folder):
         np.testing.assert_array_equal(m.curve_px, plain.curve_px)
     assert _compiles(lambda: sagjax.measure(rec2, image=img2, uncertainty="linear")) == 0
     assert jax.config.read("jax_enable_x64") == x64
+
+
+def _executables(path, name="_poly"):
+    return sorted(path.glob(f"*{name}-*{_aot.EXE_SUFFIX}"))
+
+
+def test_executable_written_beside_the_artifact_and_read_back(folder):
+    """The compiled executable is saved next to the exported computation and a
+    fresh process (memory cleared) runs it without lowering or compiling."""
+    x, c = jnp.linspace(0.0, 1.0, 9), jnp.array([1.0, -1.0, 0.5])
+    first = _poly(x, c, n=3)
+    (exe,) = _executables(folder)
+    assert exe.with_suffix(_aot.SUFFIX) in _artifacts(folder)
+    _aot.clear_memory()
+    lowered = []
+
+    def on(event, duration, **kw):
+        if event == "/jax/core/compile/jaxpr_to_mlir_module_duration":
+            lowered.append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(on)
+    try:
+        second = _poly(x, c, n=3)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(on)
+    np.testing.assert_array_equal(second, first)
+    assert not lowered  # read back as an executable: no lowering, no compilation
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "foreign", "bad_payload"])
+def test_corrupt_or_foreign_executable_falls_back_and_is_rewritten(folder, damage):
+    x, c = jnp.linspace(-1.0, 1.0, 5), jnp.array([0.0, 2.0, 1.0])
+    _poly(x, c, n=3)
+    (exe,) = _executables(folder)
+    good = exe.read_bytes()
+    head, payload = good.split(b"\n", 1)
+    if damage == "garbage":
+        exe.write_bytes(b"\x00not an executable")
+    elif damage == "truncated":
+        exe.write_bytes(good[: len(good) // 2])
+    elif damage == "foreign":  # another key's executable under this name
+        _poly(x, c, n=2)
+        other = next(p for p in _executables(folder) if p != exe)
+        exe.write_bytes(other.read_bytes())
+    else:
+        exe.write_bytes(head + b"\n" + payload[:40] + b"\xff" * 64)
+    _aot.clear_memory()
+    np.testing.assert_allclose(_poly(x, c, n=3), _expected(x, c, 3), rtol=1e-6)
+    assert exe.read_bytes().split(b"\n", 1)[0] == head  # compiled and written again
+    _aot.clear_memory()
+    np.testing.assert_allclose(_poly(x, c, n=3), _expected(x, c, 3), rtol=1e-6)
+
+
+def test_executable_that_fails_when_run_takes_the_plain_path(folder, monkeypatch):
+    """An executable can load and still fail in XLA when run (one serialized
+    from a persistent-cache hit lacks its kernels): its first call is waited
+    on inside the fallback, so the caller gets the plain jit's numbers and
+    both files are deleted (the next process exports afresh)."""
+    x, c = jnp.linspace(0.0, 2.0, 4), jnp.array([1.0, 1.0])
+    _poly(x, c, n=2)
+    (exe,) = _executables(folder)
+    _aot.clear_memory()
+
+    class Failing:
+        def block_until_ready(self):
+            raise RuntimeError("NOT_FOUND: Function fusion not found")
+
+    monkeypatch.setattr(_aot, "_read_executable", lambda *a: lambda *xs: [Failing()])
+    np.testing.assert_allclose(_poly(x, c, n=2), _expected(x, c, 2), rtol=1e-6)
+    assert not exe.exists() and not exe.with_suffix(_aot.SUFFIX).exists()
