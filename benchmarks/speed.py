@@ -398,7 +398,7 @@ COLD_TARGET_X = 2.5
 # jax.monitoring; the rest of the measurement; interpreter exit is the wall
 # time the parent sees minus the child's own clock).
 _BREAKDOWN_CHILD = r"""
-import json, sys, time
+import json, os, sys, time
 t0 = time.perf_counter()
 import jax
 spent = {}
@@ -407,6 +407,25 @@ def on(event, seconds, **kw):
 jax.monitoring.register_event_duration_secs_listener(on)
 from sagjax import cli
 t1 = time.perf_counter()
+try:  # sagjax's own cache reads, timed by wrapping them (absent in older checkouts)
+    from sagjax import _aot
+    timed = {"_read": "exported_read", "_read_executable": "executable_read",
+             "_custom_calls_ready": "lapack_setup"}
+    for fn, label in list(timed.items()):
+        if not hasattr(_aot, fn):
+            continue
+        def wrap(f, label=label):
+            def w(*a, **k):
+                s = time.perf_counter()
+                try:
+                    return f(*a, **k)
+                finally:
+                    spent[label] = spent.get(label, 0.0) + time.perf_counter() - s
+                    spent[label + "_n"] = spent.get(label + "_n", 0) + 1
+            return w
+        setattr(_aot, fn, wrap(getattr(_aot, fn)))
+except ImportError:
+    pass
 import contextlib, io
 with contextlib.redirect_stdout(io.StringIO()):
     rc = cli.main(["measure", sys.argv[1]])
@@ -417,7 +436,10 @@ print(json.dumps({"rc": rc, "import_s": t1 - t0, "measure_s": t2 - t1,
     "lower_s": ev("core/compile/jaxpr_to_mlir_module_duration"),
     "xla_compile_or_cache_s": ev("core/compile/backend_compile_duration"),
     "cache_retrieval_s": ev("compilation_cache/cache_retrieval_time_sec"),
-    "child_s": time.perf_counter() - t0}))
+    **{k: v for k, v in spent.items() if not k.startswith("/")},
+    "child_s": time.perf_counter() - t0}), flush=True)
+if hasattr(cli, "run"):  # exit as the `sagjax` command does (no interpreter teardown)
+    os._exit(0)
 """
 
 
@@ -535,12 +557,21 @@ def cold_markdown(res: dict) -> str:
     if "error" in bd:
         L.append(f"error: {bd['error'][-500:]}")
     else:
+        reads = [k for k in ("exported_read", "executable_read") if k in bd]
         rest = bd["measure_s"] - bd["trace_s"] - bd["lower_s"] - bd["xla_compile_or_cache_s"]
+        rest -= sum(bd[k] for k in reads)
+        what = {
+            "exported_read": "reading the exported computations (`jax.export.deserialize`)",
+            "executable_read": "reading the compiled executables (XLA deserialization; of "
+            f"which filling jaxlib's LAPACK table, importing scipy.linalg, "
+            f"{bd.get('lapack_setup', 0.0):.2f} s)",
+        }
         L += [
             "| part | s |",
             "|---|---|",
             f"| interpreter start + exit | {bd['start_and_exit_s']:.2f} |",
             f"| `import sagjax.cli` (jax, equinox, optimistix, cv2, ...) | {bd['import_s']:.2f} |",
+            *(f"| {what[k]}, {bd[k + '_n']} calls | {bd[k]:.2f} |" for k in reads),
             f"| JAX tracing | {bd['trace_s']:.2f} |",
             f"| lowering to MLIR | {bd['lower_s']:.2f} |",
             f"| XLA compilation or persistent-cache load (of which retrieval "

@@ -5,7 +5,15 @@ traces every jitted function in Python and lowers it to MLIR before the cache
 can even be consulted (optimistix's solvers and the undistortion's custom JVP
 are slow to trace): that was ~6 of the ~8 s of a cold `sagjax measure` on two
 cores. An exported computation is read back as StableHLO, so a later process
-skips both; the XLA compilation of it then hits the persistent cache.
+skips both. Beside it the compiled XLA executable is kept
+(`jax.experimental.serialize_executable`), so that a later process also skips
+lowering the StableHLO and JAX's persistent-cache lookup (~0.5 s of a cold
+command line): reading an executable back is XLA's deserialization only. The
+executable is keyed as its exported computation plus the processor (XLA
+compiles for the host's instruction set) and is written only when its custom
+calls are known to work read back (LAPACK's, after `_custom_calls_ready`).
+Like JAX's own cache, it is code that gets run: the folder must be the
+user's own.
 
 `jit(f, static_argnames=...)` is `jax.jit` for a module-level function. It is a
 pass-through (the plain jitted call) unless a folder is set with
@@ -20,9 +28,11 @@ is looked up under a key of everything that can change the computation:
   every sagjax source file (a changed line anywhere makes every artifact stale).
 
 A missing, corrupt, truncated or foreign artifact (its embedded key differs)
-is re-exported; a function that cannot be exported falls back to the plain
-jitted call, and an unwritable folder only means nothing is saved. A loaded
-artifact that fails when called is deleted and the call made plain. Nothing
+is re-exported (an executable: recompiled); a function that cannot be
+exported falls back to the plain jitted call, and an unwritable folder only
+means nothing is saved. A loaded artifact that fails when called (its first
+call is waited for inside the check) is deleted with its executable and the
+call made plain. Nothing
 here raises for the cache's sake. Old artifacts (another jax, edited
 sources) are not pruned: they are never read again, delete the folder to
 reclaim the space.
@@ -74,15 +84,18 @@ def folder() -> Path | None:
 
 @functools.cache
 def _environment() -> str:
-    """Versions of everything whose code is traced, and the sagjax sources' hash."""
-    import equinox
-    import jaxlib
-    import lineax
-    import optimistix
+    """Versions of everything whose code is traced, and the sagjax sources' hash.
+    Read from the installed packages' metadata: importing optimistix and
+    lineax only for their versions would cost a cold command line ~0.2 s."""
+    from importlib import metadata
 
     h = hashlib.sha256()
-    for mod in (jax, jaxlib, equinox, lineax, optimistix):
-        h.update(f"{mod.__name__}={getattr(mod, '__version__', '?')};".encode())
+    for dist in ("jax", "jaxlib", "equinox", "lineax", "optimistix"):
+        try:
+            version = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            version = "?"
+        h.update(f"{dist}={version};".encode())
     root = Path(__file__).resolve().parent
     for p in sorted(root.rglob("*.py")):
         h.update(str(p.relative_to(root)).encode())

@@ -50,7 +50,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
 from . import _aot
 from . import _evidence as ev
@@ -213,14 +212,30 @@ class RefineOut(eqx.Module):
     fitness: jax.Array
     fitness_seed: jax.Array
     steps: jax.Array
-    result: optx.RESULTS
+    result: jax.Array  # the solver's outcome, an index into RESULT_NAMES
 
 
-# `refine` and `polish` return these: tell `jax.export` how to name them.
-_aot.register_constant_node(optx.RESULTS.successful, "optimistix.RESULTS")
-_aot.register_constant_node(
-    RefineOut(*(np.zeros(()),) * 5, result=optx.RESULTS.successful), "sagjax.RefineOut"
-)
+# `refine` returns these: tell `jax.export` how to name them.
+_aot.register_constant_node(RefineOut(*(np.zeros(()),) * 6), "sagjax.RefineOut")
+
+# Solver outcomes leave the jitted code as int32 codes, not as optimistix's
+# RESULTS: a loaded computation whose output held that type would need
+# optimistix (and lineax) imported to rebuild it, ~0.2 s of a cold command
+# line that otherwise never runs a solver's Python. Optimistix is imported
+# where a solver is traced.
+RESULT_NAMES = ("successful", "nonlinear_max_steps_reached", "nonlinear_divergence", "other")
+
+
+def result_code(result):
+    """The index in RESULT_NAMES of an optimistix result (inside a trace)."""
+    import optimistix as optx
+
+    code = jnp.int32(len(RESULT_NAMES) - 1)
+    for i in reversed(range(len(RESULT_NAMES) - 1)):
+        item = getattr(optx.RESULTS, RESULT_NAMES[i], None)
+        if item is not None:
+            code = jnp.where(result == item, jnp.int32(i), code)
+    return code
 
 
 @_aot.jit(static_argnames=("model", "n", "max_steps"))
@@ -272,6 +287,8 @@ def refine(
         _, off = unpack(u)
         return norm * (-scale * fitness_of(u) + 0.5 * jnp.sum((off / click_sigma_px) ** 2))
 
+    import optimistix as optx
+
     # Parameters are in ~pixel units, so the tolerance is ~ a step in px (each
     # BFGS step costs about a millisecond of XLA overhead, whatever the sample count).
     solver = optx.BFGS(rtol=BFGS_TOL_PX, atol=BFGS_TOL_PX)
@@ -287,7 +304,7 @@ def refine(
         fitness=jnp.maximum(J1, J0),
         fitness_seed=J0,
         steps=sol.stats["num_steps"],
-        result=sol.result,
+        result=result_code(sol.result),
     )
 
 
@@ -516,8 +533,12 @@ def analyse_stations(
     rows = np.arange(len(j))
     jl, jr = np.clip(j - 1, 0, len(offs) - 1), np.clip(j + 1, 0, len(offs) - 1)
     yl, yr = prof[rows, jl], prof[rows, jr]
-    off = _locate(loc, pts, normals, offs, prof, j) if loc is not None else (
-        offs[j] + subpixel_peak(prof, j, SUBPIXEL_SPAN_PX / PROFILE_STEP_PX) * SUBPIXEL_SPAN_PX
+    off = (
+        _locate(loc, pts, normals, offs, prof, j)
+        if loc is not None
+        else (
+            offs[j] + subpixel_peak(prof, j, SUBPIXEL_SPAN_PX / PROFILE_STEP_PX) * SUBPIXEL_SPAN_PX
+        )
     )
     snr = (peak - bg_med) / bg_mad
     # A station supports the curve where a clear ridge peaks near it: a true
@@ -720,12 +741,15 @@ def polish(
         rc = (ends - ends_clicked).ravel() / click_sigma_px
         return jnp.concatenate([rw, rc])
 
+    import optimistix as optx
+
     z0 = jnp.concatenate([jnp.atleast_1d(k0), span.ends_px.ravel()])
     sol = optx.least_squares(
         resid, optx.LevenbergMarquardt(rtol=1e-9, atol=1e-9), z0, max_steps=50, throw=False
     )
     r = resid(sol.value, None)
-    return sol.value[0], sol.value[1:].reshape(2, 2), r, sol.stats["num_steps"], sol.result
+    code = result_code(sol.result)
+    return sol.value[0], sol.value[1:].reshape(2, 2), r, sol.stats["num_steps"], code
 
 
 # ----------------------------------------------------------------------------
@@ -907,7 +931,9 @@ def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
     ratios = GRID_RATIO if grid_ratio is None else np.asarray(grid_ratio)
     k_grid = k_from_sag_ratio(p.model, ratios, p.q)
     n_coarse = n_samples_for(int(W / f), int(H / f), COARSE_SPACING_PX)
-    J = np.asarray(grid_fitness(p.model, p.camera, p.span, coarse, _aot.to_device(k_grid), n_coarse))
+    J = np.asarray(
+        grid_fitness(p.model, p.camera, p.span, coarse, _aot.to_device(k_grid), n_coarse)
+    )
     best = int(np.argmax(J))
     # Rivals must differ by more than ~3 reduced pixels at mid-span.
     rival_idx, rival = _rival_peak(ratios, J, best, 3.0 * f / max(p.chord_px, 1.0))
@@ -1104,7 +1130,13 @@ def _surroundings(p: _Problem, fine: Maps, win: Hypothesis) -> dict:
     )
     w = st.lsf_std_px
     centres, centre_std = lp.wire_centre_offsets(
-        u, tests, noise, 1.0 / MERGE_STEP_PX, MERGE_DELTA_CHI2, MERGE_MIN_SHARE, st.segments == SEG_ON
+        u,
+        tests,
+        noise,
+        1.0 / MERGE_STEP_PX,
+        MERGE_DELTA_CHI2,
+        MERGE_MIN_SHARE,
+        st.segments == SEG_ON,
     )
     # Metres per pixel across the wire at each segment: its range (linear
     # between the two ends' ranges) over the focal length.
@@ -1304,8 +1336,6 @@ def _refine_fit(p: _Problem, seed, fine: Maps, station_tiles, hyps, choice, arou
     )
 
 
-def _result_name(result: optx.RESULTS) -> str:
-    for name in ("successful", "nonlinear_max_steps_reached", "nonlinear_divergence"):
-        if result == getattr(optx.RESULTS, name, None):
-            return name
-    return "other"
+def _result_name(code) -> str:
+    """The name of a solver outcome that `result_code` made."""
+    return RESULT_NAMES[int(code)]

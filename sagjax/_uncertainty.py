@@ -34,14 +34,13 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
 from . import _aot
 from . import _result as R
 from ._camera import PARAM_NAMES, Camera
 from ._geometry import image_curve_px, span_summary
 from ._record import default_wire_bias_px
-from ._refine import wire_points
+from ._refine import result_code, wire_points
 
 # Systematic wire-localisation error: a smooth bias b(t) of the located wire
 # points along their normals, b(t) = sum_j beta_j P_j(2t - 1) with Legendre
@@ -234,13 +233,15 @@ def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
 
 @_aot.jit(static_argnames=("n_free",))
 def _solve(problem: Problem, theta0, free_idx, n_free: int):
+    import optimistix as optx  # only when traced (see _refine.result_code)
+
     def fn(z, _):
         theta = theta0.at[free_idx].set(z)
         return residuals(problem, theta)
 
     solver = optx.LevenbergMarquardt(rtol=1e-10, atol=1e-10)
     sol = optx.least_squares(fn, solver, theta0[free_idx], max_steps=100, throw=False)
-    return theta0.at[free_idx].set(sol.value), sol.result
+    return theta0.at[free_idx].set(sol.value), result_code(sol.result)
 
 
 @_aot.jit(static_argnames=("n_free",))
@@ -601,7 +602,7 @@ def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None
             "image_fit_sag_m": image_sag,
             "shift_m": lin.sag_m - image_sag,
             "shift_u": (lin.sag_m - image_sag) / lin.std_m if lin.std_m > 0 else None,
-        }
+        },
     }
     sag = lin.sag_m
     if kind == "none":
