@@ -481,7 +481,8 @@ def cold_cli_paired(record: Path, reps: int, tmp: Path, pythonpath: str | None) 
     res["empty_cache"] |= {
         "cache_files": len(files),
         "cache_mb": sum(f.stat().st_size for f in files) / 2**20,
-        "exported_files": sum(1 for f in files if f.parent.name == "exported"),
+        "exported_files": sum(1 for f in files if f.suffix == ".jaxexport"),
+        "executable_files": sum(1 for f in files if f.suffix == ".jaxexe"),
     }
     t0 = time.perf_counter()
     p = subprocess.run(
@@ -550,7 +551,8 @@ def cold_markdown(res: dict) -> str:
         L.append(f"| {i + 1} | {r['load_1min']:.2f} | {f:.2f} | {c:.2f} | {c / f:.2f} |")
     L.append(
         f"\nEmpty cache folder (first run, fills it): {e['wall_s']:.2f} s, exit {e['returncode']}, "
-        f"{e['cache_files']} files ({e['exported_files']} exported computations), "
+        f"{e['cache_files']} files ({e['exported_files']} exported computations, "
+        f"{e.get('executable_files', 0)} compiled executables), "
         f"{e['cache_mb']:.1f} MB.\n"
     )
     L.append("## Where a filled-cache run goes (one instrumented run)\n")

@@ -268,10 +268,14 @@ def _fresh_compilation():
     An executable that XLA read back from that cache serializes without its
     kernels (the copy fails with "NOT_FOUND: Function ... fusion not found"
     when run), so one to be written is compiled afresh. This is a scoped,
-    this-thread-only setting, not the process-wide flag."""
+    this-thread-only setting, not the process-wide flag; but JAX decides once
+    per process, at its first compilation, whether the persistent cache is in
+    use, so that decision is taken first, outside the scope (else a process
+    whose first compilation is this one would leave the cache off for good)."""
     try:
-        from jax._src import config
+        from jax._src import compilation_cache, config
 
+        compilation_cache.is_cache_used(jax.devices()[0].client)
         return config.enable_compilation_cache(False)
     except Exception:
         return None

@@ -8,6 +8,10 @@ the library's default is no folder, so the other test files never see it.
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -242,3 +246,25 @@ def test_executable_that_fails_when_run_takes_the_plain_path(folder, monkeypatch
     monkeypatch.setattr(_aot, "_read_executable", lambda *a: lambda *xs: [Failing()])
     np.testing.assert_allclose(_poly(x, c, n=2), _expected(x, c, 2), rtol=1e-6)
     assert not exe.exists() and not exe.with_suffix(_aot.SUFFIX).exists()
+
+
+def test_saving_an_executable_leaves_the_persistent_cache_on(tmp_path):
+    """An executable to be saved is compiled outside JAX's persistent cache,
+    in a scoped setting; JAX decides once per process whether that cache is
+    used, so a process whose first compilation is such a one must still use
+    it afterwards (an eager op then lands in the cache folder). A fresh
+    process: in this one the decision was taken long ago."""
+    cache = tmp_path / "cache"
+    code = f"""
+import jax, jax.numpy as jnp, numpy as np
+from sagjax import _aot, cli
+cli.enable_compilation_cache({str(cache)!r})
+f = _aot.jit(lambda x: jnp.cos(x) * 2.0)
+f(np.linspace(0.0, 1.0, 5)).block_until_ready()  # the process's first compilation
+jnp.sin(jax.device_put(np.arange(3.0))).block_until_ready()
+"""
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert list((cache / "exported").glob(f"*{_aot.EXE_SUFFIX}"))  # the executable was saved
+    assert list(cache.glob("jit_sin-*")), sorted(x.name for x in cache.iterdir())
