@@ -533,12 +533,8 @@ def analyse_stations(
     rows = np.arange(len(j))
     jl, jr = np.clip(j - 1, 0, len(offs) - 1), np.clip(j + 1, 0, len(offs) - 1)
     yl, yr = prof[rows, jl], prof[rows, jr]
-    off = (
-        _locate(loc, pts, normals, offs, prof, j)
-        if loc is not None
-        else (
-            offs[j] + subpixel_peak(prof, j, SUBPIXEL_SPAN_PX / PROFILE_STEP_PX) * SUBPIXEL_SPAN_PX
-        )
+    off = _locate(loc, pts, normals, offs, prof, j) if loc is not None else (
+        offs[j] + subpixel_peak(prof, j, SUBPIXEL_SPAN_PX / PROFILE_STEP_PX) * SUBPIXEL_SPAN_PX
     )
     snr = (peak - bg_med) / bg_mad
     # A station supports the curve where a clear ridge peaks near it: a true
@@ -931,9 +927,7 @@ def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
     ratios = GRID_RATIO if grid_ratio is None else np.asarray(grid_ratio)
     k_grid = k_from_sag_ratio(p.model, ratios, p.q)
     n_coarse = n_samples_for(int(W / f), int(H / f), COARSE_SPACING_PX)
-    J = np.asarray(
-        grid_fitness(p.model, p.camera, p.span, coarse, _aot.to_device(k_grid), n_coarse)
-    )
+    J = np.asarray(grid_fitness(p.model, p.camera, p.span, coarse, _aot.to_device(k_grid), n_coarse))
     best = int(np.argmax(J))
     # Rivals must differ by more than ~3 reduced pixels at mid-span.
     rival_idx, rival = _rival_peak(ratios, J, best, 3.0 * f / max(p.chord_px, 1.0))
@@ -1130,13 +1124,7 @@ def _surroundings(p: _Problem, fine: Maps, win: Hypothesis) -> dict:
     )
     w = st.lsf_std_px
     centres, centre_std = lp.wire_centre_offsets(
-        u,
-        tests,
-        noise,
-        1.0 / MERGE_STEP_PX,
-        MERGE_DELTA_CHI2,
-        MERGE_MIN_SHARE,
-        st.segments == SEG_ON,
+        u, tests, noise, 1.0 / MERGE_STEP_PX, MERGE_DELTA_CHI2, MERGE_MIN_SHARE, st.segments == SEG_ON
     )
     # Metres per pixel across the wire at each segment: its range (linear
     # between the two ends' ranges) over the focal length.

@@ -218,9 +218,9 @@ def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
         t_wire=_aot.to_device(t),
         wire_px=_aot.to_device(wire),
         normals=_aot.to_device(normals),
-        weights=jnp.asarray(weights),
+        weights=_aot.to_device(weights),
         bias_basis=_aot.to_device(bias_basis(t, weights)),
-        wire_sigma_px=jnp.asarray(1.0),
+        wire_sigma_px=_aot.to_device(1.0),
     )
     theta0 = mean.copy()
     theta0[_ENDS] = np.asarray(fit.ends_px).ravel()
@@ -288,7 +288,7 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
     m = int(real.sum())
     # 1. optimum with a unit wire scale, 2. wire scale from its residuals
     # (dof-corrected, autocorrelation-inflated), 3. optimum again.
-    theta, _ = _solve(problem, jnp.asarray(theta0), fi, len(free_idx))
+    theta, _ = _solve(problem, _aot.to_device(theta0), fi, len(free_idx))
     r_w = np.asarray(_wire_residuals_jit(problem, theta))[real]
     n_eff_params = 5  # k and the 4 end coordinates are what the wire points pin down
     s2 = float(np.sum(r_w**2) / max(m - n_eff_params, 1))
@@ -602,7 +602,7 @@ def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None
             "image_fit_sag_m": image_sag,
             "shift_m": lin.sag_m - image_sag,
             "shift_u": (lin.sag_m - image_sag) / lin.std_m if lin.std_m > 0 else None,
-        },
+        }
     }
     sag = lin.sag_m
     if kind == "none":
