@@ -572,7 +572,7 @@ def cold_markdown(res: dict) -> str:
             "| part | s |",
             "|---|---|",
             f"| interpreter start + exit | {bd['start_and_exit_s']:.2f} |",
-            f"| `import sagjax.cli` (jax, equinox, optimistix, cv2, ...) | {bd['import_s']:.2f} |",
+            f"| `import sagjax.cli` (jax, equinox, cv2, ...) | {bd['import_s']:.2f} |",
             *(f"| {what[k]}, {bd[k + '_n']} calls | {bd[k]:.2f} |" for k in reads),
             f"| JAX tracing | {bd['trace_s']:.2f} |",
             f"| lowering to MLIR | {bd['lower_s']:.2f} |",
