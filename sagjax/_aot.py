@@ -5,7 +5,15 @@ traces every jitted function in Python and lowers it to MLIR before the cache
 can even be consulted (optimistix's solvers and the undistortion's custom JVP
 are slow to trace): that was ~6 of the ~8 s of a cold `sagjax measure` on two
 cores. An exported computation is read back as StableHLO, so a later process
-skips both; the XLA compilation of it then hits the persistent cache.
+skips both. Beside it the compiled XLA executable is kept
+(`jax.experimental.serialize_executable`), so that a later process also skips
+lowering the StableHLO and JAX's persistent-cache lookup (~0.5 s of a cold
+command line): reading an executable back is XLA's deserialization only. The
+executable is keyed as its exported computation plus the processor (XLA
+compiles for the host's instruction set) and is written only when its custom
+calls are known to work read back (LAPACK's, after `_custom_calls_ready`).
+Like JAX's own cache, it is code that gets run: the folder must be the
+user's own.
 
 `jit(f, static_argnames=...)` is `jax.jit` for a module-level function. It is a
 pass-through (the plain jitted call) unless a folder is set with
@@ -20,9 +28,11 @@ is looked up under a key of everything that can change the computation:
   every sagjax source file (a changed line anywhere makes every artifact stale).
 
 A missing, corrupt, truncated or foreign artifact (its embedded key differs)
-is re-exported; a function that cannot be exported falls back to the plain
-jitted call, and an unwritable folder only means nothing is saved. A loaded
-artifact that fails when called is deleted and the call made plain. Nothing
+is re-exported (an executable: recompiled); a function that cannot be
+exported falls back to the plain jitted call, and an unwritable folder only
+means nothing is saved. A loaded artifact that fails when called (its first
+call is waited for inside the check) is deleted with its executable and the
+call made plain. Nothing
 here raises for the cache's sake. Old artifacts (another jax, edited
 sources) are not pruned: they are never read again, delete the folder to
 reclaim the space.
@@ -37,6 +47,7 @@ import hashlib
 import importlib.util
 import inspect
 import os
+import platform
 import re
 import threading
 from collections.abc import Callable
@@ -47,11 +58,15 @@ import jax
 
 FORMAT = b"sagjax-export-1"  # bump when the file layout or the key changes
 SUFFIX = ".jaxexport"
+EXE_FORMAT = b"sagjax-executable-1"
+EXE_SUFFIX = ".jaxexe"
 
 _state: dict[str, Any] = {"folder": None}
 _lock = threading.Lock()
 # key -> jitted call of the deserialized computation, or None (plain path).
 _loaded: dict[str, Callable | None] = {}
+# keys whose loaded call has run once to completion (see `Exportable.__call__`).
+_verified: set[str] = set()
 
 
 def set_folder(path: str | os.PathLike | None) -> bool:
@@ -69,15 +84,18 @@ def folder() -> Path | None:
 
 @functools.cache
 def _environment() -> str:
-    """Versions of everything whose code is traced, and the sagjax sources' hash."""
-    import equinox
-    import jaxlib
-    import lineax
-    import optimistix
+    """Versions of everything whose code is traced, and the sagjax sources' hash.
+    Read from the installed packages' metadata: importing optimistix and
+    lineax only for their versions would cost a cold command line ~0.2 s."""
+    from importlib import metadata
 
     h = hashlib.sha256()
-    for mod in (jax, jaxlib, equinox, lineax, optimistix):
-        h.update(f"{mod.__name__}={getattr(mod, '__version__', '?')};".encode())
+    for dist in ("jax", "jaxlib", "equinox", "lineax", "optimistix"):
+        try:
+            version = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            version = "?"
+        h.update(f"{dist}={version};".encode())
     root = Path(__file__).resolve().parent
     for p in sorted(root.rglob("*.py")):
         h.update(str(p.relative_to(root)).encode())
@@ -120,12 +138,12 @@ def _read(path: Path, key: str):
         return None
 
 
-def _write(path: Path, key: str, payload: bytes) -> None:
+def _write(path: Path, key: str, payload: bytes, fmt: bytes = FORMAT) -> None:
     """Write atomically (a reader never sees half a file); an unwritable folder is no error."""
     tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_bytes(FORMAT + b" " + key.encode() + b"\n" + payload)
+        tmp.write_bytes(fmt + b" " + key.encode() + b"\n" + payload)
         os.replace(tmp, path)
     except OSError:
         try:
@@ -149,6 +167,151 @@ def _unguaranteed_targets(message: str) -> list[str]:
     if "custom calls whose targets have no compatibility guarantees" not in message:
         return []
     return sorted(set(re.findall(r"stablehlo\.custom_call @(\w+)\(", message)))
+
+
+# ----------------------------------------------------------------------------
+# Compiled executables beside the exported computations.
+#
+# Calling an `Exported` still lowers it to MLIR (its StableHLO is read back,
+# verified and wrapped in a jit) and hashes the module for JAX's persistent
+# cache, whose entry is then read: ~25 ms a computation before its executable
+# loads, ~0.5 s of a cold command line. `jax.experimental.serialize_executable`
+# writes the XLA executable itself, and reading it back skips all of that.
+
+
+@functools.cache
+def _machine() -> str:
+    """The processor a CPU executable was compiled for: XLA targets the host's
+    instruction set, so a cache folder copied to another machine must not run
+    code whose instructions that CPU lacks (it compiles afresh instead)."""
+    try:
+        info = Path("/proc/cpuinfo").read_text(errors="replace").splitlines()
+    except OSError:
+        info = []
+    wanted = ("vendor_id", "model name", "flags", "Features", "CPU implementer", "CPU part")
+    lines = sorted({line for line in info if line.startswith(wanted)})
+    parts = [platform.machine(), platform.processor(), platform.platform(), *lines]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()
+
+
+def _executable_key(key: str) -> str:
+    return hashlib.sha256(f"{EXE_FORMAT.decode()}\n{key}\n{_machine()}".encode()).hexdigest()
+
+
+def _executable_path(exported_path: Path) -> Path:
+    return exported_path.with_suffix(EXE_SUFFIX)
+
+
+@functools.cache
+def _custom_calls_ready() -> bool:
+    """Fill jaxlib's LAPACK function table, which it otherwise fills while
+    lowering a linear-algebra op: an executable read back without lowering
+    would call through empty pointers (a segfault in lineax's QR solve). A
+    jaxlib without this hook gets no executables read back."""
+    try:
+        from jax._src.lib import lapack
+
+        lapack._lapack.initialize()
+    except Exception:
+        return False
+    return True
+
+
+# Custom-call targets an executable may contain and still be read back: XLA's
+# own, and LAPACK's once `_custom_calls_ready` has run. Any other (a host
+# callback, a kernel that needs its own set-up) keeps the lowering path.
+_SAFE_TARGET = re.compile(r"lapack_\w+|Sharding|SPMDFullToShardShape|SPMDShardToFullShape")
+
+
+def _custom_call_targets(exported) -> set[str]:
+    text = exported.mlir_module()
+    return set(re.findall(r"custom_call @(\w+)", text)) | set(
+        re.findall(r'call_target_name = "(\w+)"', text)
+    )
+
+
+def _flat_trees(n_in: int, n_out: int):
+    """The argument and result structure of `_flat_jit`: the executable's own."""
+    return jax.tree.structure((tuple(range(n_in)), {})), jax.tree.structure(list(range(n_out)))
+
+
+def _read_executable(path: Path, key: str, n_in: int, n_out: int):
+    """The loaded executable in `path`, or None if absent, corrupt or foreign."""
+    try:
+        blob = path.read_bytes()
+    except OSError:
+        return None
+    head = EXE_FORMAT + b" " + _executable_key(key).encode() + b"\n"
+    if not blob.startswith(head) or not _custom_calls_ready():
+        return None
+    from jax.experimental import serialize_executable
+
+    try:
+        return serialize_executable.deserialize_and_load(
+            blob[len(head) :], *_flat_trees(n_in, n_out)
+        )
+    except Exception:  # corrupt payload: compile again
+        return None
+
+
+def _savable(exported) -> bool:
+    """Whether its executable may be written: only custom calls known to work read back."""
+    try:
+        return all(_SAFE_TARGET.fullmatch(t) for t in _custom_call_targets(exported))
+    except Exception:
+        return False
+
+
+def _fresh_compilation():
+    """A context that compiles without JAX's persistent cache (None: not available).
+
+    An executable that XLA read back from that cache serializes without its
+    kernels (the copy fails with "NOT_FOUND: Function ... fusion not found"
+    when run), so one to be written is compiled afresh. This is a scoped,
+    this-thread-only setting, not the process-wide flag; but JAX decides once
+    per process, at its first compilation, whether the persistent cache is in
+    use, so that decision is taken first, outside the scope (else a process
+    whose first compilation is this one would leave the cache off for good)."""
+    try:
+        from jax._src import compilation_cache, config
+
+        compilation_cache.is_cache_used(jax.devices()[0].client)
+        return config.enable_compilation_cache(False)
+    except Exception:
+        return None
+
+
+def _save_executable(compiled, path: Path, key: str, n_in: int, n_out: int) -> None:
+    """Write `compiled` (its structure checked against what a reader rebuilds)."""
+    from jax.experimental import serialize_executable
+
+    try:
+        payload, in_tree, out_tree = serialize_executable.serialize(compiled)
+    except Exception:  # this executable cannot be serialized: it is used here only
+        return
+    if (in_tree, out_tree) != _flat_trees(n_in, n_out):
+        return
+    _write(path, _executable_key(key), payload, EXE_FORMAT)
+
+
+def _executable(exported, exported_path: Path, key: str, leaves) -> Callable:
+    """A call of `exported` on arguments shaped like `leaves`: its executable
+    read from the folder, or compiled (through JAX's persistent cache) and
+    written there. The executable takes and returns flat lists."""
+    path = _executable_path(exported_path)
+    n_in, n_out = len(leaves), exported.out_tree.num_leaves
+    compiled = _read_executable(path, key, n_in, n_out)
+    if compiled is None:
+        lowered = jax.jit(lambda *xs: jax.tree.leaves(exported.call(*xs))).lower(*leaves)
+        fresh = _fresh_compilation() if _savable(exported) else None
+        if fresh is None:
+            compiled = lowered.compile()
+        else:
+            with fresh:
+                compiled = lowered.compile()
+            _save_executable(compiled, path, key, n_in, n_out)
+    out_tree = exported.out_tree
+    return lambda *xs: jax.tree.unflatten(out_tree, compiled(*xs))
 
 
 class Exportable:
@@ -183,14 +346,19 @@ class Exportable:
         if call is None:
             return self._jitted(*args, **kwargs)
         try:
-            return call(*leaves)
+            out = call(*leaves)
+            if key not in _verified:  # a broken executable fails here, not in the caller
+                jax.block_until_ready(out)
+                _verified.add(key)
+            return out
         except Exception:  # e.g. an artifact XLA rejects: this key takes the plain path now,
             with _lock:  # and the next process exports it afresh
                 _loaded[key] = None
-            try:
-                self._path(key).unlink(missing_ok=True)
-            except OSError:
-                pass
+            for path in (self._path(key), _executable_path(self._path(key))):
+                try:
+                    path.unlink(missing_ok=True)
+                except OSError:
+                    pass
             return self._jitted(*args, **kwargs)
 
     def _path(self, key: str) -> Path:
@@ -205,7 +373,7 @@ class Exportable:
             exported, payload = self._export(statics, treedef, leaves)
             if payload is not None:
                 _write(path, key, payload)
-        call = None if exported is None else jax.jit(exported.call)
+        call = None if exported is None else _executable(exported, path, key, leaves)
         with _lock:
             _loaded[key] = call
         return call
@@ -292,3 +460,4 @@ def clear_memory() -> None:
     """Forget the computations loaded in this process (tests; files stay)."""
     with _lock:
         _loaded.clear()
+        _verified.clear()

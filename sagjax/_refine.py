@@ -50,7 +50,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
 from . import _aot
 from . import _evidence as ev
@@ -276,14 +275,30 @@ class RefineOut(eqx.Module):
     fitness: jax.Array
     fitness_seed: jax.Array
     steps: jax.Array
-    result: optx.RESULTS
+    result: jax.Array  # the solver's outcome, an index into RESULT_NAMES
 
 
-# `refine` and `polish` return these: tell `jax.export` how to name them.
-_aot.register_constant_node(optx.RESULTS.successful, "optimistix.RESULTS")
-_aot.register_constant_node(
-    RefineOut(*(np.zeros(()),) * 5, result=optx.RESULTS.successful), "sagjax.RefineOut"
-)
+# `refine` returns these: tell `jax.export` how to name them.
+_aot.register_constant_node(RefineOut(*(np.zeros(()),) * 6), "sagjax.RefineOut")
+
+# Solver outcomes leave the jitted code as int32 codes, not as optimistix's
+# RESULTS: a loaded computation whose output held that type would need
+# optimistix (and lineax) imported to rebuild it, ~0.2 s of a cold command
+# line that otherwise never runs a solver's Python. Optimistix is imported
+# where a solver is traced.
+RESULT_NAMES = ("successful", "nonlinear_max_steps_reached", "nonlinear_divergence", "other")
+
+
+def result_code(result):
+    """The index in RESULT_NAMES of an optimistix result (inside a trace)."""
+    import optimistix as optx
+
+    code = jnp.int32(len(RESULT_NAMES) - 1)
+    for i in reversed(range(len(RESULT_NAMES) - 1)):
+        item = getattr(optx.RESULTS, RESULT_NAMES[i], None)
+        if item is not None:
+            code = jnp.where(result == item, jnp.int32(i), code)
+    return code
 
 
 @_aot.jit(static_argnames=("model", "max_steps"))
@@ -335,6 +350,8 @@ def refine(
         _, off = unpack(u)
         return norm * (-scale * fitness_of(u) + 0.5 * jnp.sum((off / click_sigma_px) ** 2))
 
+    import optimistix as optx
+
     # Parameters are in ~pixel units, so the tolerance is ~ a step in px (each
     # BFGS step costs about a millisecond of XLA overhead, whatever the sample count).
     solver = optx.BFGS(rtol=BFGS_TOL_PX, atol=BFGS_TOL_PX)
@@ -350,7 +367,7 @@ def refine(
         fitness=jnp.maximum(J1, J0),
         fitness_seed=J0,
         steps=sol.stats["num_steps"],
-        result=sol.result,
+        result=result_code(sol.result),
     )
 
 
@@ -812,12 +829,15 @@ def polish(
         rc = (ends - ends_clicked).ravel() / click_sigma_px
         return jnp.concatenate([rw, rc])
 
+    import optimistix as optx
+
     z0 = jnp.concatenate([jnp.atleast_1d(k0), span.ends_px.ravel()])
     sol = optx.least_squares(
         resid, optx.LevenbergMarquardt(rtol=1e-9, atol=1e-9), z0, max_steps=50, throw=False
     )
     r = resid(sol.value, None)
-    return sol.value[0], sol.value[1:].reshape(2, 2), r, sol.stats["num_steps"], sol.result
+    code = result_code(sol.result)
+    return sol.value[0], sol.value[1:].reshape(2, 2), r, sol.stats["num_steps"], code
 
 
 # ----------------------------------------------------------------------------
@@ -1412,8 +1432,6 @@ def _refine_fit(p: _Problem, seed, fine: Maps, station_tiles, hyps, choice, arou
     )
 
 
-def _result_name(result: optx.RESULTS) -> str:
-    for name in ("successful", "nonlinear_max_steps_reached", "nonlinear_divergence"):
-        if result == getattr(optx.RESULTS, name, None):
-            return name
-    return "other"
+def _result_name(code) -> str:
+    """The name of a solver outcome that `result_code` made."""
+    return RESULT_NAMES[int(code)]

@@ -34,14 +34,13 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
 from . import _aot
 from . import _result as R
 from ._camera import PARAM_NAMES, Camera
 from ._geometry import image_curve_px, span_summary
 from ._record import default_wire_bias_px
-from ._refine import wire_points
+from ._refine import result_code, wire_points
 
 # Systematic wire-localisation error: a smooth bias b(t) of the located wire
 # points along their normals, b(t) = sum_j beta_j P_j(2t - 1) with Legendre
@@ -219,9 +218,9 @@ def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
         t_wire=_aot.to_device(t),
         wire_px=_aot.to_device(wire),
         normals=_aot.to_device(normals),
-        weights=jnp.asarray(weights),
+        weights=_aot.to_device(weights),
         bias_basis=_aot.to_device(bias_basis(t, weights)),
-        wire_sigma_px=jnp.asarray(1.0),
+        wire_sigma_px=_aot.to_device(1.0),
     )
     theta0 = mean.copy()
     theta0[_ENDS] = np.asarray(fit.ends_px).ravel()
@@ -234,13 +233,15 @@ def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
 
 @_aot.jit(static_argnames=("n_free",))
 def _solve(problem: Problem, theta0, free_idx, n_free: int):
+    import optimistix as optx  # only when traced (see _refine.result_code)
+
     def fn(z, _):
         theta = theta0.at[free_idx].set(z)
         return residuals(problem, theta)
 
     solver = optx.LevenbergMarquardt(rtol=1e-10, atol=1e-10)
     sol = optx.least_squares(fn, solver, theta0[free_idx], max_steps=100, throw=False)
-    return theta0.at[free_idx].set(sol.value), sol.result
+    return theta0.at[free_idx].set(sol.value), result_code(sol.result)
 
 
 @_aot.jit(static_argnames=("n_free",))
@@ -337,7 +338,7 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
     m = int(real.sum())
     # 1. optimum with a unit wire scale, 2. wire scale from its residuals
     # (dof-corrected, autocorrelation-inflated), 3. optimum again.
-    theta, _ = _solve(problem, jnp.asarray(theta0), fi, len(free_idx))
+    theta, _ = _solve(problem, _aot.to_device(theta0), fi, len(free_idx))
     r_w = np.asarray(_wire_residuals_jit(problem, theta))[real]
     n_eff_params = 5  # k and the 4 end coordinates are what the wire points pin down
     s2 = float(np.sum(r_w**2) / max(m - n_eff_params, 1))

@@ -8,6 +8,10 @@ the library's default is no folder, so the other test files never see it.
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -179,3 +183,95 @@ def test_measurement_through_artifacts_equals_the_plain_path(folder):
     assert _compiles(lambda: sagjax.measure(rec3, image=img3, uncertainty="linear")) == 0
     assert len(list(folder.glob(f"*{_aot.SUFFIX}"))) == n_files
     assert jax.config.read("jax_enable_x64") == x64
+
+
+def _executables(path, name="_poly"):
+    return sorted(path.glob(f"*{name}-*{_aot.EXE_SUFFIX}"))
+
+
+def test_executable_written_beside_the_artifact_and_read_back(folder):
+    """The compiled executable is saved next to the exported computation and a
+    fresh process (memory cleared) runs it without lowering or compiling."""
+    x, c = jnp.linspace(0.0, 1.0, 9), jnp.array([1.0, -1.0, 0.5])
+    first = _poly(x, c, n=3)
+    (exe,) = _executables(folder)
+    assert exe.with_suffix(_aot.SUFFIX) in _artifacts(folder)
+    _aot.clear_memory()
+    lowered = []
+
+    def on(event, duration, **kw):
+        if event == "/jax/core/compile/jaxpr_to_mlir_module_duration":
+            lowered.append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(on)
+    try:
+        second = _poly(x, c, n=3)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(on)
+    np.testing.assert_array_equal(second, first)
+    assert not lowered  # read back as an executable: no lowering, no compilation
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "foreign", "bad_payload"])
+def test_corrupt_or_foreign_executable_falls_back_and_is_rewritten(folder, damage):
+    x, c = jnp.linspace(-1.0, 1.0, 5), jnp.array([0.0, 2.0, 1.0])
+    _poly(x, c, n=3)
+    (exe,) = _executables(folder)
+    good = exe.read_bytes()
+    head, payload = good.split(b"\n", 1)
+    if damage == "garbage":
+        exe.write_bytes(b"\x00not an executable")
+    elif damage == "truncated":
+        exe.write_bytes(good[: len(good) // 2])
+    elif damage == "foreign":  # another key's executable under this name
+        _poly(x, c, n=2)
+        other = next(p for p in _executables(folder) if p != exe)
+        exe.write_bytes(other.read_bytes())
+    else:
+        exe.write_bytes(head + b"\n" + payload[:40] + b"\xff" * 64)
+    _aot.clear_memory()
+    np.testing.assert_allclose(_poly(x, c, n=3), _expected(x, c, 3), rtol=1e-6)
+    assert exe.read_bytes().split(b"\n", 1)[0] == head  # compiled and written again
+    _aot.clear_memory()
+    np.testing.assert_allclose(_poly(x, c, n=3), _expected(x, c, 3), rtol=1e-6)
+
+
+def test_executable_that_fails_when_run_takes_the_plain_path(folder, monkeypatch):
+    """An executable can load and still fail in XLA when run (one serialized
+    from a persistent-cache hit lacks its kernels): its first call is waited
+    on inside the fallback, so the caller gets the plain jit's numbers and
+    both files are deleted (the next process exports afresh)."""
+    x, c = jnp.linspace(0.0, 2.0, 4), jnp.array([1.0, 1.0])
+    _poly(x, c, n=2)
+    (exe,) = _executables(folder)
+    _aot.clear_memory()
+
+    class Failing:
+        def block_until_ready(self):
+            raise RuntimeError("NOT_FOUND: Function fusion not found")
+
+    monkeypatch.setattr(_aot, "_read_executable", lambda *a: lambda *xs: [Failing()])
+    np.testing.assert_allclose(_poly(x, c, n=2), _expected(x, c, 2), rtol=1e-6)
+    assert not exe.exists() and not exe.with_suffix(_aot.SUFFIX).exists()
+
+
+def test_saving_an_executable_leaves_the_persistent_cache_on(tmp_path):
+    """An executable to be saved is compiled outside JAX's persistent cache,
+    in a scoped setting; JAX decides once per process whether that cache is
+    used, so a process whose first compilation is such a one must still use
+    it afterwards (an eager op then lands in the cache folder). A fresh
+    process: in this one the decision was taken long ago."""
+    cache = tmp_path / "cache"
+    code = f"""
+import jax, jax.numpy as jnp, numpy as np
+from sagjax import _aot, cli
+cli.enable_compilation_cache({str(cache)!r})
+f = _aot.jit(lambda x: jnp.cos(x) * 2.0)
+f(np.linspace(0.0, 1.0, 5)).block_until_ready()  # the process's first compilation
+jnp.sin(jax.device_put(np.arange(3.0))).block_until_ready()
+"""
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert list((cache / "exported").glob(f"*{_aot.EXE_SUFFIX}"))  # the executable was saved
+    assert list(cache.glob("jit_sin-*")), sorted(x.name for x in cache.iterdir())
