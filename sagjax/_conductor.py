@@ -21,8 +21,7 @@ clicked ends can. The rule, in order:
 3. **The winner's own checks**, in units of the wire's line-spread std
    measured in the photo (blur, wire width and defocus together) rather than
    absolute pixels: at most one isolated segment where the curve runs beside
-   a ridge instead of on it, wire-point scatter beyond the points' own noise
-   (`_refine.excess_scatter`) below `MAX_SCATTER_WIDTHS`,
+   a ridge instead of on it, wire-point scatter below `MAX_SCATTER_WIDTHS`,
    and no end that had to slide more than
    `MAX_END_SLIDE_SIGMAS` click sigmas, nor both ends together beyond
    `MAX_END_CHI2` (a slide that far is onto another conductor or off the
@@ -83,13 +82,13 @@ CLICK_MARGIN = 2.0
 # at the blur scale. On family 1 seed 0 the two ok answers 1.04-1.06 px off
 # (neighbours ~2 px away) had 0.007 and 0.023, right answers up to 0.27: the
 # merges there are symmetric, so it separates nothing; it stays a diagnostic.
-MAX_SCATTER_WIDTHS = 0.5  # wire-point RMS beyond noise about the curve / ridge width
-# ... and the raw RMS, noise included: points this loose do not locate a wire,
-# and a curve partly off its wire, whose points switch between the wire and
-# noise from one station to the next, reads as noise to the excess (the
-# independent example T3s1v4: a curve 1.6 % off in sag, raw 0.88 px = 1.02
-# widths, excess 0.33 px, was a "rival" of the right one).
-MAX_RAW_SCATTER_WIDTHS = 1.0
+MAX_SCATTER_WIDTHS = 0.5  # wire-point RMS about the curve / ridge width
+# Not the check: the scatter beyond the points' own noise
+# (`StationReport.excess_scatter_px`, a diagnostic). Chosen on family 1 seed 0
+# it gained 7 right answers of 120 and no wrong one, but on fresh seed 7 it let
+# through two blends with a neighbour ~2 px away (-0.5 % and -1.2 % sag): a
+# curve between two merged wires has points that switch between them from one
+# station to the next, which reads as noise.
 MAX_BESIDE_SEGMENTS = (
     1  # an isolated one is clutter where the wire is hidden; a run is a wrong curve
 )
@@ -288,10 +287,8 @@ def own_checks(h: Hypothesis) -> tuple[str, str, dict]:
         detail["beside_offsets_px"] = st.segment_offset_px[beside].tolist()
         return R.AMBIGUOUS, "beside", detail
     w = st.lsf_std_px
-    loose = np.isfinite(st.residual_rms_px) and st.residual_rms_px > MAX_RAW_SCATTER_WIDTHS * w
-    if loose or (np.isfinite(st.excess_scatter_px) and st.excess_scatter_px > MAX_SCATTER_WIDTHS * w):
+    if np.isfinite(st.residual_rms_px) and st.residual_rms_px > MAX_SCATTER_WIDTHS * w:
         detail["scatter_limit_px"] = MAX_SCATTER_WIDTHS * w
-        detail["raw_scatter_limit_px"] = MAX_RAW_SCATTER_WIDTHS * w
         return R.AMBIGUOUS, "scatter", detail
     pinned = h.end_shift_sigmas if h.end_bound_sigmas is None else h.end_bound_sigmas
     slid = np.flatnonzero(pinned > MAX_END_SLIDE_SIGMAS)

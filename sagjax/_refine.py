@@ -509,7 +509,7 @@ class StationReport:
     supported: np.ndarray  # bool per station
     support_fraction: float  # share of segments with the curve on a ridge
     residual_rms_px: float  # RMS offset of supported stations
-    excess_scatter_px: float  # the part of it beyond the stations' own noise (`excess_scatter`)
+    excess_scatter_px: float  # the part of it beyond the stations' own noise (`excess_scatter`; a diagnostic)
     peak_snr_median: float
     points_px: np.ndarray
     normals: np.ndarray
@@ -584,10 +584,11 @@ def excess_scatter(offsets_px: np.ndarray) -> float:
     sqrt(max(mean(o^2) - var_noise, 0)), var_noise = mean((o[i+1] - o[i])^2) / 2
     over consecutive wire points (NaN offsets: no wire point). Stations
     STATION_SPACING_PX apart on a ridge map of sigma STATION_SIGMA_PX have
-    independent noise, while what the scatter check is for (a neighbour
-    pulling the points, a curve partly on another wire, an end zone) moves
-    them smoothly along the span and cancels in the differences: so a faint
-    wire's noisy points no longer read as a blend. NaN with fewer than 4
+    independent noise, while a neighbour pulling the points, a curve partly
+    on another wire or an end zone moves them smoothly along the span and
+    cancels in the differences. A diagnostic, not the scatter check: points
+    that switch between two merged wires from one station to the next read
+    as noise here (`_conductor.MAX_SCATTER_WIDTHS`). NaN with fewer than 4
     points or 3 differences."""
     o = np.asarray(offsets_px, np.float64)
     d = np.diff(o)

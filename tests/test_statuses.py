@@ -125,11 +125,10 @@ def scene(name: str) -> tuple[np.ndarray, dict]:
         bump = 4.0 * np.clip(1 - np.abs(t - 0.55) / 0.09, 0, 1) ** 0.5
         return draw([c + bump[:, None] * normals(c)]), record()
     if name == "wiggle":
-        # Wire points displaced smoothly from any catenary (a conductor pulled
-        # by a neighbour merged at the blur scale, a curve partly on another
-        # wire): +-0.9 px over three waves, inside the on-ridge tolerance so
-        # that no segment reads "beside". Short-wavelength jitter is noise to
-        # the check (`_refine.excess_scatter`), see the test below.
+        # Wire points displaced from any catenary (a conductor pulled by a
+        # neighbour merged at the blur scale, a curve partly on another wire):
+        # +-0.9 px over three waves, inside the on-ridge tolerance so that no
+        # segment reads "beside".
         t = np.linspace(0, 1, len(c))
         wig = 0.9 * np.sin(2 * np.pi * 3 * t)
         return draw([c + wig[:, None] * normals(c)]), record()
@@ -312,7 +311,6 @@ def test_choose_on_hand_made_hypotheses():
         def __init__(self, support, rms=0.3, beside=0):
             self.support_fraction = support
             self.residual_rms_px = rms
-            self.excess_scatter_px = rms
             self.lsf_std_px = 1.0
             self.segments = np.array(
                 [1] * int(16 * support) + [-1] * beside + [0] * (16 - int(16 * support) - beside)
