@@ -734,13 +734,9 @@ def test_browser_zoom_loads_full_resolution_and_a_marker_drags(page):
 # ----------------------------------------------------------------------------- shutdown
 
 
-@pytest.mark.parametrize("presses", [1, 2])
-def test_ctrl_c_during_the_warm_up_exits_cleanly(tmp_path, presses):
-    """`sagjax app` interrupted (SIGINT, as Ctrl-C sends) while its start-up
-    compilation runs: a clean exit, no "Aborted" from a warm-up thread still
-    inside XLA when the interpreter exits (SIGABRT, "terminate called ...",
-    before the fix). One Ctrl-C waits for the compilation under way and exits
-    0; a second one quits at once with 130."""
+def _interrupt_warm_up(tmp_path, presses: int) -> tuple[int, str]:
+    """Start `sagjax app` on a fresh cache, press Ctrl-C (SIGINT) `presses`
+    times while its start-up compilation runs; (exit code, stderr)."""
     import re
     import signal
     import subprocess
@@ -750,6 +746,7 @@ def test_ctrl_c_during_the_warm_up_exits_cleanly(tmp_path, presses):
     import numpy as np
 
     # Any 640 x 480 photo: the warm-up then compiles on the demo scene resized to it.
+    tmp_path.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(tmp_path / "p.png"), np.full((480, 640), 200, np.uint8))
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(
@@ -798,10 +795,26 @@ def test_ctrl_c_during_the_warm_up_exits_cleanly(tmp_path, presses):
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    err = "".join(err_lines) + err
-    assert proc.returncode == (0 if presses == 1 else 130), (proc.returncode, err)
-    for bad in ("Aborted", "terminate called", "Traceback", "Fatal Python error", "FATAL"):
-        assert bad not in err, err
+    return proc.returncode, "".join(err_lines) + err
+
+
+@pytest.mark.parametrize("presses", [1, 2])
+def test_ctrl_c_during_the_warm_up_exits_cleanly(tmp_path, presses):
+    """`sagjax app` interrupted (SIGINT, as Ctrl-C sends) while its start-up
+    compilation runs: a clean exit, no "Aborted" from a warm-up thread still
+    inside XLA when the interpreter exits (SIGABRT, "terminate called ...",
+    before the fix). One Ctrl-C waits for the compilation under way and exits
+    0; a second one quits at once with 130. The second press can only land
+    after the app says it waits, and the compilation under way may end before
+    it does (then the app exits 0, rightly: seen once in CI under load), so
+    that case is tried again, up to 3 times."""
+    for attempt in range(3 if presses == 2 else 1):
+        rc, err = _interrupt_warm_up(tmp_path / f"try{attempt}", presses)
+        for bad in ("Aborted", "terminate called", "Traceback", "Fatal Python error", "FATAL"):
+            assert bad not in err, err
+        if rc != 0 or presses == 1:
+            break
+    assert rc == (0 if presses == 1 else 130), (rc, err)
 
 
 @pytest.fixture
