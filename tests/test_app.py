@@ -734,9 +734,13 @@ def test_browser_zoom_loads_full_resolution_and_a_marker_drags(page):
 # ----------------------------------------------------------------------------- shutdown
 
 
-def _interrupt_warm_up(tmp_path, presses: int) -> tuple[int, str]:
-    """Start `sagjax app` on a fresh cache, press Ctrl-C (SIGINT) `presses`
-    times while its start-up compilation runs; (exit code, stderr)."""
+@pytest.mark.parametrize("presses", [1, 2])
+def test_ctrl_c_during_the_warm_up_exits_cleanly(tmp_path, presses):
+    """`sagjax app` interrupted (SIGINT, as Ctrl-C sends) while its start-up
+    compilation runs: a clean exit, no "Aborted" from a warm-up thread still
+    inside XLA when the interpreter exits (SIGABRT, "terminate called ...",
+    before the fix). One Ctrl-C waits for the compilation under way and exits
+    0; a second one quits at once with 130."""
     import re
     import signal
     import subprocess
@@ -746,26 +750,35 @@ def _interrupt_warm_up(tmp_path, presses: int) -> tuple[int, str]:
     import numpy as np
 
     # Any 640 x 480 photo: the warm-up then compiles on the demo scene resized to it.
-    tmp_path.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(tmp_path / "p.png"), np.full((480, 640), 200, np.uint8))
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sagjax.cli",
-            "app",
-            str(tmp_path),
-            "--no-browser",
-            "--port",
-            "0",
-            "--no-cache",
-        ],  # fmt: skip
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
+    # The app must get Ctrl-C as a terminal gives it. A test run started in
+    # the background (`pytest &`, nohup) has SIGINT ignored, the child inherits
+    # that, Python then installs no KeyboardInterrupt handler, and uvicorn
+    # restores "ignored" after the first press: the second did nothing (exit
+    # 0, seen in a fresh-clone CI run started with nohup). A handled signal is
+    # reset to the default in the child, so handle it here while it starts.
+    old_sigint = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "sagjax.cli",
+                "app",
+                str(tmp_path),
+                "--no-browser",
+                "--port",
+                "0",
+                "--no-cache",
+            ],  # fmt: skip
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+    finally:
+        signal.signal(signal.SIGINT, old_sigint)
     err_lines = []
     try:
         line = proc.stdout.readline()
@@ -795,26 +808,10 @@ def _interrupt_warm_up(tmp_path, presses: int) -> tuple[int, str]:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    return proc.returncode, "".join(err_lines) + err
-
-
-@pytest.mark.parametrize("presses", [1, 2])
-def test_ctrl_c_during_the_warm_up_exits_cleanly(tmp_path, presses):
-    """`sagjax app` interrupted (SIGINT, as Ctrl-C sends) while its start-up
-    compilation runs: a clean exit, no "Aborted" from a warm-up thread still
-    inside XLA when the interpreter exits (SIGABRT, "terminate called ...",
-    before the fix). One Ctrl-C waits for the compilation under way and exits
-    0; a second one quits at once with 130. The second press can only land
-    after the app says it waits, and the compilation under way may end before
-    it does (then the app exits 0, rightly: seen once in CI under load), so
-    that case is tried again, up to 3 times."""
-    for attempt in range(3 if presses == 2 else 1):
-        rc, err = _interrupt_warm_up(tmp_path / f"try{attempt}", presses)
-        for bad in ("Aborted", "terminate called", "Traceback", "Fatal Python error", "FATAL"):
-            assert bad not in err, err
-        if rc != 0 or presses == 1:
-            break
-    assert rc == (0 if presses == 1 else 130), (rc, err)
+    err = "".join(err_lines) + err
+    assert proc.returncode == (0 if presses == 1 else 130), (proc.returncode, err)
+    for bad in ("Aborted", "terminate called", "Traceback", "Fatal Python error", "FATAL"):
+        assert bad not in err, err
 
 
 @pytest.fixture
