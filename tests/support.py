@@ -8,9 +8,31 @@ import io
 import os
 from pathlib import Path
 
+import jax
 import pytest
 
 from sagjax import cli
+
+XLA_COMPILE = "/jax/core/compile/backend_compile_duration"  # every compilation, eager ops too
+MLIR_LOWERING = "/jax/core/compile/jaxpr_to_mlir_module_duration"
+
+
+def jax_events(fn, event: str):
+    """(how many times JAX reports `event`, a `jax.monitoring` duration event
+    such as XLA_COMPILE, while `fn()` runs; what `fn()` returned)."""
+    seen = []
+
+    def on(name, duration, **kw):
+        if name == event:
+            seen.append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(on)
+    try:
+        value = fn()
+    finally:
+        jax.monitoring.unregister_event_duration_listener(on)
+    return len(seen), value
+
 
 CHROMIUM = Path("/usr/bin/chromium")  # Debian's package; never a downloaded browser
 # Flags for a sandbox-less container without network: no GPU, no background

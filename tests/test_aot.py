@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from scenes import padded_view, paper_view
+from support import MLIR_LOWERING, XLA_COMPILE, jax_events
 
 import sagjax
 from sagjax import _aot
@@ -45,22 +46,6 @@ def _expected(x, c, n):
 
 def _artifacts(path, name="_poly"):
     return sorted(path.glob(f"*{name}-*{_aot.SUFFIX}"))
-
-
-def _compiles(fn) -> int:
-    """XLA compilations (eager ops included) while `fn()` runs."""
-    seen = []
-
-    def on(event, duration, **kw):
-        if event == "/jax/core/compile/backend_compile_duration":
-            seen.append(duration)
-
-    jax.monitoring.register_event_duration_secs_listener(on)
-    try:
-        fn()
-    finally:
-        jax.monitoring.unregister_event_duration_listener(on)
-    return len(seen)
 
 
 def test_off_by_default_is_the_plain_jit(tmp_path):
@@ -175,12 +160,18 @@ def test_measurement_through_artifacts_equals_the_plain_path(folder):
         assert m.sag_m == plain.sag_m
         assert m.sag_std_m == plain.sag_std_m
         np.testing.assert_array_equal(m.curve_px, plain.curve_px)
-    assert _compiles(lambda: sagjax.measure(rec2, image=img2, uncertainty="linear")) == 0
+    n_compiles, _ = jax_events(
+        lambda: sagjax.measure(rec2, image=img2, uncertainty="linear"), XLA_COMPILE
+    )
+    assert n_compiles == 0
     # A photo of another size whose shapes fall in the same buckets: the same
     # artifacts, nothing exported or compiled.
     _, img3, rec3 = padded_view(1)
     assert img3.shape != img.shape
-    assert _compiles(lambda: sagjax.measure(rec3, image=img3, uncertainty="linear")) == 0
+    n_compiles, _ = jax_events(
+        lambda: sagjax.measure(rec3, image=img3, uncertainty="linear"), XLA_COMPILE
+    )
+    assert n_compiles == 0
     assert len(list(folder.glob(f"*{_aot.SUFFIX}"))) == n_files
     assert jax.config.read("jax_enable_x64") == x64
 
@@ -197,19 +188,9 @@ def test_executable_written_beside_the_artifact_and_read_back(folder):
     (exe,) = _executables(folder)
     assert exe.with_suffix(_aot.SUFFIX) in _artifacts(folder)
     _aot.clear_memory()
-    lowered = []
-
-    def on(event, duration, **kw):
-        if event == "/jax/core/compile/jaxpr_to_mlir_module_duration":
-            lowered.append(duration)
-
-    jax.monitoring.register_event_duration_secs_listener(on)
-    try:
-        second = _poly(x, c, n=3)
-    finally:
-        jax.monitoring.unregister_event_duration_listener(on)
+    lowered, second = jax_events(lambda: _poly(x, c, n=3), MLIR_LOWERING)
     np.testing.assert_array_equal(second, first)
-    assert not lowered  # read back as an executable: no lowering, no compilation
+    assert lowered == 0  # read back as an executable: no lowering, no compilation
 
 
 @pytest.mark.parametrize("damage", ["garbage", "truncated", "foreign", "bad_payload"])

@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from scenes import curve_rms_px, padded_view, paper_view
+from support import XLA_COMPILE, jax_events
 
 import sagjax
 from sagjax import _refine as RF
@@ -72,18 +73,24 @@ def test_refinement_never_lowers_seed_fitness_and_reports_solver():
     assert np.all(np.abs(m.ends_px - m.ends_px_clicked) <= 3 * rec["click_sigma_px"] + 1e-9)
 
 
+def _fitted_span(m, rec):
+    """(camera, level Span through the fitted ends) of a measurement; call
+    inside `jax.enable_x64(True)`."""
+    span = RF.Span(
+        jnp.asarray(m.ends_px),
+        jnp.asarray(rec["ranges_m"], float),
+        jnp.asarray(0.0),
+        jnp.asarray(0.0),
+    )
+    return camera_from_dict(rec["camera"]), span
+
+
 def test_grad_of_fitness_matches_finite_differences():
     scene, img, rec = paper_view(0)
     m = sagjax.measure(rec, image=img)
     maps = m.fit.fine_maps
     with jax.enable_x64(True):
-        cam = camera_from_dict(rec["camera"])
-        span = RF.Span(
-            jnp.asarray(m.ends_px),
-            jnp.asarray(rec["ranges_m"], float),
-            jnp.asarray(0.0),
-            jnp.asarray(0.0),
-        )
+        cam, span = _fitted_span(m, rec)
 
         def f(x):
             s = RF.Span(
@@ -105,17 +112,6 @@ def test_grad_of_fitness_matches_finite_differences():
     np.testing.assert_allclose(g, fd, rtol=0.05, atol=1e-3 * np.max(np.abs(fd)))
 
 
-_COMPILES = {"on": False, "n": 0}
-
-
-def _count_backend_compiles(event, duration, **kw):
-    if _COMPILES["on"] and event == "/jax/core/compile/backend_compile_duration":
-        _COMPILES["n"] += 1
-
-
-jax.monitoring.register_event_duration_secs_listener(_count_backend_compiles)
-
-
 @pytest.mark.parametrize("method", ["refine", "paper"])
 def test_no_xla_compilation_on_a_second_record_of_the_same_size(method):
     """Every XLA compilation counts, eager ops included (an eager loop over a
@@ -123,12 +119,8 @@ def test_no_xla_compilation_on_a_second_record_of_the_same_size(method):
     _, img, rec = paper_view(0)
     _, img2, rec2 = paper_view(1)
     sagjax.measure(rec, image=img, method=method)
-    _COMPILES.update(on=True, n=0)
-    try:
-        sagjax.measure(rec2, image=img2, method=method)
-    finally:
-        _COMPILES["on"] = False
-    assert _COMPILES["n"] == 0
+    n_compiles, _ = jax_events(lambda: sagjax.measure(rec2, image=img2, method=method), XLA_COMPILE)
+    assert n_compiles == 0
 
 
 @pytest.mark.parametrize("method", ["refine", "paper"])
@@ -141,12 +133,10 @@ def test_no_xla_compilation_for_another_photo_size_in_the_same_bucket(method):
     _, img2, rec2 = padded_view(1)
     assert img2.shape != img.shape
     sagjax.measure(rec, image=img, method=method)
-    _COMPILES.update(on=True, n=0)
-    try:
-        m2 = sagjax.measure(rec2, image=img2, method=method)
-    finally:
-        _COMPILES["on"] = False
-    assert _COMPILES["n"] == 0
+    n_compiles, m2 = jax_events(
+        lambda: sagjax.measure(rec2, image=img2, method=method), XLA_COMPILE
+    )
+    assert n_compiles == 0
     assert m2.diagnostics["image_size_px"] == [img2.shape[1], img2.shape[0]]
 
 
@@ -159,13 +149,7 @@ def test_padded_curve_samples_change_no_fitness():
     padded = RF.curve_samples(n)
     assert padded.size > n
     with jax.enable_x64(True):
-        cam = camera_from_dict(rec["camera"])
-        span = RF.Span(
-            jnp.asarray(m.ends_px),
-            jnp.asarray(rec["ranges_m"], float),
-            jnp.asarray(0.0),
-            jnp.asarray(0.0),
-        )
+        cam, span = _fitted_span(m, rec)
         exact = RF.Samples(jnp.asarray(n, jnp.int32), n)
 
         def f(k, samples):
