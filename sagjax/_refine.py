@@ -509,7 +509,7 @@ class StationReport:
     supported: np.ndarray  # bool per station
     support_fraction: float  # share of segments with the curve on a ridge
     residual_rms_px: float  # RMS offset of supported stations
-    excess_scatter_px: float  # the part of it beyond the stations' own noise (`excess_scatter`; a diagnostic)
+    excess_scatter_px: float  # its part beyond the stations' noise (`excess_scatter`; diagnostic)
     peak_snr_median: float
     points_px: np.ndarray
     normals: np.ndarray
@@ -567,6 +567,21 @@ def profiles_at(maps: Maps, pts: np.ndarray, normals: np.ndarray, n_offsets: int
     return np.asarray(offs), np.concatenate(chunks)
 
 
+def segment_stations(curve_px: np.ndarray, image_shape=None):
+    """(points, normals, arc fractions) of the segment statistic's stations,
+    SEGMENT_SPACING_PX apart; with `image_shape` (H, W), those within
+    PROFILE_HALF_PX of its border dropped."""
+    pts, normals, tf, _ = stations_along(curve_px, SEGMENT_SPACING_PX, None)
+    if image_shape is None:
+        return pts, normals, tf
+    H, W = image_shape
+    m = PROFILE_HALF_PX
+    inside = (
+        (pts[:, 0] >= m) & (pts[:, 1] >= m) & (pts[:, 0] <= W - 1 - m) & (pts[:, 1] <= H - 1 - m)
+    )
+    return pts[inside], normals[inside], tf[inside]
+
+
 def _locate(loc: Maps, pts, normals, offs, prof, j) -> np.ndarray:
     """Sub-pixel ridge centre per station on the smooth map: its maximum
     within SUBPIXEL_SPAN_PX of the detected peak j, then the 3-point
@@ -610,8 +625,7 @@ def analyse_stations(
     (on `maps`, the edge-penalised line strength) and where its centre is,
     to sub-pixel, on `loc` (the smooth line strength; `maps` if None)."""
     pts, normals, tf, t_curve = stations_along(curve_px)
-    n_off = N_PROFILE_OFFSETS
-    offs, prof = profiles_at(maps, pts, normals, n_off)
+    offs, prof = profiles_at(maps, pts, normals, N_PROFILE_OFFSETS)
     far = np.abs(offs) >= 4.0
     bg = prof[:, far]
     bg_med = float(np.median(bg))
@@ -636,9 +650,9 @@ def analyse_stations(
     supported = (snr >= snr_min) & inner & (np.abs(off) <= 1.5)
     off = np.where(supported, off, np.nan)
     rms = float(np.sqrt(np.nanmean(off**2))) if supported.any() else float("nan")
-    dense_pts, dense_normals, dense_tf, _ = stations_along(curve_px, SEGMENT_SPACING_PX, None)
-    _, dense_prof = profiles_at(maps, dense_pts, dense_normals, n_off)
-    state, seg_off = _segments(offs, dense_prof, dense_tf, SEGMENT_SNR_MIN, width_px)
+    seg_pts, seg_normals, seg_tf = segment_stations(curve_px)
+    _, seg_prof = profiles_at(maps, seg_pts, seg_normals, N_PROFILE_OFFSETS)
+    state, seg_off = _segments(offs, seg_prof, seg_tf, SEGMENT_SNR_MIN, width_px)
     return StationReport(
         offsets_px=off,
         supported=supported,
@@ -694,21 +708,10 @@ def segment_snr(maps: Maps, curve_px: np.ndarray, reach_px: float, image_shape=N
     (>= 4 px) from the curve: the statistic `_segments` thresholds with
     SEGMENT_SNR_MIN. Stations outside `image_shape` (H, W) are dropped; NaN
     for a segment without stations."""
-    pts, normals, tf, _ = stations_along(curve_px, SEGMENT_SPACING_PX, None)
-    if image_shape is not None:
-        H, W = image_shape
-        m = PROFILE_HALF_PX
-        inside = (
-            (pts[:, 0] >= m)
-            & (pts[:, 1] >= m)
-            & (pts[:, 0] <= W - 1 - m)
-            & (pts[:, 1] <= H - 1 - m)
-        )
-        pts, normals, tf = pts[inside], normals[inside], tf[inside]
+    pts, normals, tf = segment_stations(curve_px, image_shape)
     if len(pts) < N_SEGMENTS:
         return np.full(N_SEGMENTS, np.nan)
-    n_off = N_PROFILE_OFFSETS
-    offs, prof = profiles_at(maps, pts, normals, n_off)
+    offs, prof = profiles_at(maps, pts, normals, N_PROFILE_OFFSETS)
     means = _segment_means(prof, tf)
     bg, scale = _segment_null(offs, means)
     near = means[:, np.abs(offs) <= reach_px]
@@ -1233,7 +1236,13 @@ def _surroundings(p: _Problem, fine: Maps, win: Hypothesis) -> dict:
     )
     w = st.lsf_std_px
     centres, centre_std = lp.wire_centre_offsets(
-        u, tests, noise, 1.0 / MERGE_STEP_PX, MERGE_DELTA_CHI2, MERGE_MIN_SHARE, st.segments == SEG_ON
+        u,
+        tests,
+        noise,
+        1.0 / MERGE_STEP_PX,
+        MERGE_DELTA_CHI2,
+        MERGE_MIN_SHARE,
+        st.segments == SEG_ON,
     )
     # Metres per pixel across the wire at each segment: its range (linear
     # between the two ends' ranges) over the focal length.
