@@ -54,9 +54,11 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import broad_set as bs  # noqa: E402
 from _common import RESULTS, map_scenes, write_results  # noqa: E402
 
 from sagjax import measure, synth  # noqa: E402
+from sagjax.synth import family2 as f2  # noqa: E402
 
 TARGET_PX = 2000  # longer image side: moderate, and one image size (one compile)
 QUICK_MCMC = {"n_steps": 400, "burn": 100}
@@ -168,6 +170,35 @@ def nearest_conductor_px(truth: dict) -> float:
     return best
 
 
+def specs_of(family: int, n: int, seed: int) -> list:
+    """Scene specs of a trial set: family 1 (`synth.broad_set`) or family 2
+    (`synth.family2.family2_set`, another renderer; spec i depends only on
+    (seed, i) in both)."""
+    return synth.broad_set(n, seed=seed) if family == 1 else f2.family2_set(n, seed=seed)
+
+
+def render_trial(family: int, spec, i: int):
+    """Family 1 rescaled to TARGET_PX on the longer side (one image size);
+    family 2 at its own size (2-25 MP, part of what it tests)."""
+    if family == 1:
+        spec = synth.with_image_scale(
+            spec, TARGET_PX / max(spec.camera["width"], spec.camera["height"])
+        )
+        return spec, synth.render(spec, seed=i)
+    return spec, f2.render_family2(spec, seed=i)
+
+
+def _scalars(d: dict) -> dict:
+    """The diagnostics' scalar entries (kept for offline analysis)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, (bool, int, float, str)) or v is None:
+            out[k] = v
+        elif isinstance(v, (np.floating, np.integer, np.bool_)):
+            out[k] = v.item()
+    return out
+
+
 def scene_summary(spec, scene) -> dict:
     """Geometry and appearance numbers used to split the results."""
     tr = scene.truth
@@ -178,9 +209,10 @@ def scene_summary(spec, scene) -> dict:
     v = (0.5 * (e[0] + e[1]) - pos)[:2]
     v /= np.linalg.norm(v)
     oblique = math.degrees(math.asin(min(1.0, abs(float(np.dot(u, v))))))  # 0 = frontal
+    lab = getattr(spec, "background", None) == "lab" or getattr(spec, "kind", "") == "lab"
     return {
-        "lab": spec.background == "lab",
-        "background": spec.background,
+        "lab": lab,
+        "background": getattr(spec, "background", None) or ("lab" if lab else spec.sky),
         "span_m": tr["span_m"],
         "sag_ratio": tr["sag_ratio"],
         "height_difference_m": tr["height_difference_m"],
@@ -198,11 +230,10 @@ def scene_summary(spec, scene) -> dict:
     }
 
 
-def run_trial(i: int, spec, seed: int, use_mcmc: bool, mcmc_options: dict | None) -> dict:
-    spec = synth.with_image_scale(
-        spec, TARGET_PX / max(spec.camera["width"], spec.camera["height"])
-    )
-    scene = synth.render(spec, seed=i)
+def run_trial(
+    i: int, spec, seed: int, use_mcmc: bool, mcmc_options: dict | None, family: int = 1
+) -> dict:
+    spec, scene = render_trial(family, spec, i)
     gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE)
     gray = gray.astype(np.float32)
     rng = np.random.default_rng([seed, i, 7])
@@ -220,6 +251,7 @@ def run_trial(i: int, spec, seed: int, use_mcmc: bool, mcmc_options: dict | None
     out = {
         "index": i,
         "seed": seed,
+        "family": family,
         "true_sag_m": scene.truth["sag_m"],
         "scene": info,
         "stated": unc,
@@ -239,6 +271,15 @@ def run_trial(i: int, spec, seed: int, use_mcmc: bool, mcmc_options: dict | None
             None if t is None else t.delta_chi2
             for t in (m.fit.surroundings or {}).get("merge_tests", [])
         ] if m.fit is not None and hasattr(m.fit, "surroundings") else None,
+        "diagnostics": _scalars(m.diagnostics),
+        # How far the fitted curve is from the true wire (ok on a wrong curve:
+        # > 1 px RMS, as in benchmarks/families.py), and the scene's blur.
+        "curve_rms_px": bs.curve_rms(m.curve_px, np.asarray(scene.truth["centreline_px"], float))[
+            "rms_px"
+        ]
+        if m.curve_px is not None
+        else None,
+        "lsf_fwhm_px": scene.truth.get("lsf_fwhm_px"),
     }
     if m.uncertainty is None:
         return out
@@ -407,6 +448,7 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
     statuses: dict[str, int] = {}
     for r in rows:
         statuses[r["status"]] = statuses.get(r["status"], 0) + 1
+    ok_rms = [r.get("curve_rms_px") for r in rows if r["status"] == "ok" and "curve_rms_px" in r]
     cov = {
         "mcmc": _cov(mc, _mc_iv),
         "linear_valid": _cov(lin_valid, _lin_iv),
@@ -572,6 +614,7 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
     data = {
         "meta": meta,
         "n_scenes": len(rows),
+        "ok_curve_rms_px": ok_rms,
         "n_with_interval": len(with_iv),
         "n_mcmc": len(mc),
         "statuses": statuses,
@@ -601,8 +644,13 @@ def _markdown(d: dict) -> str:
     c = d["coverage"]
     L = [f"Command: `{d['meta']['command']}` (the header's rerun line names the result file).\n"]
     L.append(
-        f"Synthetic trials (`synth.broad_set`, seed {d['meta']['seed']}, longer side {TARGET_PX} px): "
-        f"{d['n_scenes']} scenes drawn, {d['n_with_interval']} gave an interval, "
+        (
+            f"Synthetic trials (`synth.broad_set`, seed {d['meta']['seed']}, longer side {TARGET_PX} px): "
+            if d["meta"].get("family", 1) == 1
+            else f"Synthetic trials (family 2, `synth.family2.family2_set`, seed {d['meta']['seed']}, "
+            "at their own sizes, 2-25 MP): "
+        )
+        + f"{d['n_scenes']} scenes drawn, {d['n_with_interval']} gave an interval, "
         f"{d['n_mcmc']} of those with MCMC ({d['meta']['mcmc_settings']}). Inputs perturbed by their "
         "stated uncertainties (see the script's docstring); truth = rendered catenary's sag.\n"
     )
@@ -626,6 +674,13 @@ def _markdown(d: dict) -> str:
     L.append("| status | scenes |\n|---|---|")
     for k, v in sorted(d["statuses"].items(), key=lambda kv: -kv[1]):
         L.append(f"| {k} | {v} ({100 * v / d['n_scenes']:.0f} %) |")
+    oks = [r for r in d.get("ok_curve_rms_px", []) if r is not None]
+    if oks:
+        wrong = sum(x > 1.0 for x in oks)
+        L.append(
+            f"\nok on a wrong curve (fitted curve > 1 px RMS from the true wire): {wrong} of {len(oks)} "
+            f"ok answers ({100 * wrong / len(oks):.1f} %; target at most 2 %)."
+        )
     L.append(
         f"\nLinear interval flagged invalid by its own linearity check: {_pct(d['share_linear_flagged_invalid'])} of the trials with an interval.\n"
     )
@@ -757,6 +812,13 @@ def main(argv=None) -> int:
         help="exit after this many new intervals (bounds the JIT cache's memory: resume in a loop)",
     )
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--family",
+        type=int,
+        choices=(1, 2),
+        default=1,
+        help="scene family: 1 = synth.broad_set at --image-px, 2 = synth.family2 at its own sizes",
+    )
     ap.add_argument("--quick", action="store_true", help="n=20, short chains")
     ap.add_argument("--no-mcmc", action="store_true", help="linear budget only")
     ap.add_argument("--report", action="store_true", help="only summarise the checkpoint")
@@ -783,6 +845,7 @@ def main(argv=None) -> int:
     use_mcmc = not args.no_mcmc
     tag = (
         ("quick_" if args.quick else "")
+        + ("f2_" if args.family == 2 else "")
         + ("nomcmc_" if args.no_mcmc else "")
         + (f"{TARGET_PX}px_" if TARGET_PX != 2000 else "")
         + f"seed{args.seed}"
@@ -791,6 +854,7 @@ def main(argv=None) -> int:
     max_scenes = args.max_scenes or 8 * n
     meta = {
         "seed": args.seed,
+        "family": args.family,
         "target_trials": n,
         "image_longer_side_px": TARGET_PX,
         "mcmc": use_mcmc,
@@ -800,18 +864,19 @@ def main(argv=None) -> int:
         "command": "python benchmarks/coverage.py"
         + (" --quick" if args.quick else f" --n {n}")
         + (f" --seed {args.seed}" if args.seed else "")
+        + (" --family 2" if args.family == 2 else "")
         + (f" --image-px {TARGET_PX}" if TARGET_PX != 2000 else "")
         + (" --no-mcmc" if args.no_mcmc else ""),
     }
     rows = load_trials(ckpt)
     if args.report:
-        _backfill_nearest(rows, args.seed)
+        _backfill_nearest(rows, args.seed, args.family)
     lib = library_fingerprint()
     meta["library_at_start"] = lib
     if not args.report:
         ckpt.parent.mkdir(parents=True, exist_ok=True)
         done = {r["index"] for r in rows}
-        specs = synth.broad_set(max_scenes, seed=args.seed)
+        specs = specs_of(args.family, max_scenes, args.seed)
         n_new = 0
 
         def enough() -> bool:
@@ -824,7 +889,7 @@ def main(argv=None) -> int:
                 if enough():  # checked before each trial starts, as the loop always did
                     return
                 if i not in done:
-                    yield i, spec, args.seed, use_mcmc, mcmc_options
+                    yield i, spec, args.seed, use_mcmc, mcmc_options, args.family
 
         # In order, here or on a local Dask cluster (--dask-workers): the same
         # trials either way, and the loop stops at the same one (a cluster has
@@ -861,21 +926,16 @@ def main(argv=None) -> int:
     return 0
 
 
-def _backfill_nearest(rows: list[dict], seed: int) -> None:
+def _backfill_nearest(rows: list[dict], seed: int, family: int = 1) -> None:
     """Add scene["nearest_conductor_px"] to trials recorded before it existed
     (re-renders those scenes: deterministic in (spec, index); no measuring)."""
     todo = [r for r in rows if "scene" in r and "nearest_conductor_px" not in r["scene"]]
     if not todo:
         return
-    specs = synth.broad_set(max(r["index"] for r in todo) + 1, seed=seed)
+    specs = specs_of(family, max(r["index"] for r in todo) + 1, seed)
     for r in todo:
-        spec = specs[r["index"]]
-        spec = synth.with_image_scale(
-            spec, TARGET_PX / max(spec.camera["width"], spec.camera["height"])
-        )
-        r["scene"]["nearest_conductor_px"] = nearest_conductor_px(
-            synth.render(spec, seed=r["index"]).truth
-        )
+        _, scene = render_trial(family, specs[r["index"]], r["index"])
+        r["scene"]["nearest_conductor_px"] = nearest_conductor_px(scene.truth)
 
 
 def _near_class(r) -> str:

@@ -82,24 +82,37 @@ DEFAULTS = {
     # A phone levelled with its accelerometer: a few tenths of a degree.
     "level_sigma_deg": [0.2, 0.2],
     # Systematic wire-localisation error: RMS of a smooth bias of the located
-    # wire centreline along the span (blur and JPEG asymmetry, a line or an
-    # edge running close beside the wire), a Type B input, as a share of the
-    # image's longer side (the blur, the wire's width and its neighbours'
-    # distances all grow in pixels with the pixel count): 1.5e-4, i.e. 0.3 px
-    # at 2000 px, 0.85 px at 25 MP. Calibrated on synthetic coverage trials
-    # at 2000 px (benchmarks/coverage.py, seed 0, sub-pixel wires, clutter,
-    # JPEG); checked on fresh seeds at 2000 and 4000 px (results/coverage*.md).
-    # A record's `wire_bias_px` overrides it.
-    "wire_bias_share_of_image": 1.5e-4,
+    # wire centreline along the span (a line or an edge running close beside
+    # the wire, an asymmetric profile, blur and JPEG), a Type B input, read
+    # from the photo's own evidence: b = hypot(c_blur x lsf std, c_scatter x
+    # RMS of the wire points about the fitted curve). The scatter is what a
+    # neighbour merging with the wire, background edges and a profile the
+    # ridge filter mislocates leave behind; the part of the same disturbance
+    # shaped like the curve's own low-order modes is absorbed by the fit and
+    # invisible in the residuals, and is taken to be of the same order. The
+    # floor in blur units is the localisation error of a clean, high-SNR
+    # wire. Chosen on the coverage trials of family 1 seed 6 (400 intervals;
+    # seed 5 checked), reported on fresh seeds and on family 2
+    # (benchmarks/results/coverage*.md); it replaced a fixed share of the
+    # image's longer side (1.5e-4), which padded clean scenes and starved
+    # crowded ones. A record's `wire_bias_px` overrides it.
+    "wire_bias_blur_share": 0.05,
+    "wire_bias_per_scatter": 1.5,
     # A tripod's height measured with a tape, on ground that is level with the
     # camera's foot only to a few centimetres.
     "camera_height_sigma_m": 0.05,
 }
 
 
-def default_wire_bias_px(width_px: int, height_px: int) -> float:
-    """The default systematic wire-localisation error (px) for an image size."""
-    return DEFAULTS["wire_bias_share_of_image"] * max(int(width_px), int(height_px))
+def default_wire_bias_px(scatter_px: float, lsf_std_px: float) -> float:
+    """The default systematic wire-localisation error (px) of a fitted wire
+    whose points scatter `scatter_px` (RMS) about the curve and whose
+    line-spread std is `lsf_std_px` (see DEFAULTS)."""
+    scatter = float(scatter_px) if np.isfinite(scatter_px) else 0.0
+    lsf = float(lsf_std_px) if np.isfinite(lsf_std_px) else 0.0
+    return float(
+        np.hypot(DEFAULTS["wire_bias_blur_share"] * lsf, DEFAULTS["wire_bias_per_scatter"] * scatter)
+    )
 
 
 # ----------------------------------------------------------------------------
@@ -203,8 +216,8 @@ LIMITS: dict[str, Limit] = {
         "px",
         (0.0, 10.0),
         (0.0, 3.0),
-        "a systematic offset of the located wire centreline: the default is 1.5e-4 of the "
-        "image's longer side (0.3 px at 2000 px, 0.85 px at 25 MP)",
+        "a systematic offset of the located wire centreline: the default is read from the "
+        "photo (1.5 x the wire points' scatter about the curve, at least 0.05 blur std)",
         "leave it out to use the default",
     ),
     "camera_size_px": Limit(
@@ -411,7 +424,7 @@ class Record:
         default_factory=lambda: np.asarray(DEFAULTS["level_sigma_deg"], float)
     )
     camera_std: np.ndarray | None = None  # (9,) in Camera.params() order, or None
-    wire_bias_px: float | None = None  # None: default_wire_bias_px(image size)
+    wire_bias_px: float | None = None  # None: default_wire_bias_px(the fitted wire's scatter, blur)
     pixel_grid: str = "displayed"
     name: str = ""
     source: Path | None = None

@@ -46,8 +46,8 @@ from ._refine import result_code, wire_points
 # points along their normals, b(t) = sum_j beta_j P_j(2t - 1) with Legendre
 # polynomials P_0..P_{N_BIAS-1} normalised to unit RMS over the wire points
 # and beta_j ~ N(0, b^2 / N_BIAS), so the field's expected RMS is b, the
-# record's `wire_bias_px` (default: a share of the image size, see _record). Random scatter averages down over hundreds of
-# stations; a bias that is smooth along the span does not, and the sag is
+# record's `wire_bias_px` (default: from the wire points' scatter and the
+# blur, see _record). Random scatter averages down over hundreds of stations; a bias that is smooth along the span does not, and the sag is
 # most sensitive to exactly that (a bent-up middle reads as less sag).
 N_BIAS = 4
 
@@ -178,23 +178,23 @@ def bias_basis(t: np.ndarray, weights: np.ndarray, n: int = N_BIAS) -> np.ndarra
     return np.stack(cols, axis=1)
 
 
-def wire_bias_px(rec, camera: Camera) -> float:
-    """The record's systematic wire-localisation error, or the image-size default.
+def wire_bias_px(rec, stations) -> float:
+    """The record's systematic wire-localisation error, or the default read
+    from the fitted wire (`_record.default_wire_bias_px`: its points' RMS
+    scatter about the curve and its line-spread std).
 
-    A default from the photo's own evidence was tried and not kept:
-    b = sqrt((0.1 lsf)^2 + (0.5 d)^2), with d the RMS beyond noise of the
-    disagreement between the located ridge and the gray-level line model
-    (`diagnostics["wire_centre_offset_px"]`), chosen on 253 coverage trials
-    of seed 1 (every stratum of >= 100 in 93-97 %, intervals 20 % narrower,
-    `benchmarks/results/wire_bias_calibration.md`). On fresh seed 5 (400
-    trials, `results/coverage_seed5_evidence_term.md`) it covered field
-    scenes 89.7 % and scenes with clutter conductors 89.1 %, where this
-    default covers 92.6 % and 92.1 % of the same trials: the misses are
-    curves partly on a neighbour, which the evidence does not see, and the
-    narrower intervals lost them. d stays a diagnostic."""
+    Two defaults were tried before and not kept. A fixed share of the
+    image's longer side (1.5e-4) covered lab scenes 100 % and scenes with no
+    other conductor 98.4 %, but scenes 60-150 m away 91.4 % (fresh seed 6,
+    `results/coverage_seed6.md`). b = sqrt((0.1 lsf)^2 + (0.5 d)^2), with d
+    the RMS beyond noise of the disagreement between the located ridge and
+    the gray-level line model (`diagnostics["wire_centre_offset_px"]`),
+    chosen on seed 1, covered field scenes 89.7 % on fresh seed 5
+    (`results/coverage_seed5_evidence_term.md`): d does not see a curve that
+    is partly on a neighbour; the scatter about the curve does."""
     if rec.wire_bias_px is not None:
         return float(rec.wire_bias_px)
-    return default_wire_bias_px(camera.width_px, camera.height_px)
+    return default_wire_bias_px(stations.residual_rms_px, stations.lsf_std_px)
 
 
 def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
@@ -209,7 +209,7 @@ def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
     std[_CAM] = 0.0 if rec.camera_std is None else rec.camera_std
     mean[_ROLL], mean[_PITCH] = rec.roll_deg, rec.pitch_deg
     std[_ROLL], std[_PITCH] = rec.level_sigma_deg
-    std[_BIAS] = wire_bias_px(rec, camera) / np.sqrt(N_BIAS)
+    std[_BIAS] = wire_bias_px(rec, fit.stations) / np.sqrt(N_BIAS)
     problem = Problem(
         model=fit.model,
         camera=camera,
@@ -360,7 +360,7 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
         np.asarray(problem.prior_mean),
         std,
         (m, sigma_wire),
-        wire_bias_px(rec, camera),
+        wire_bias_px(rec, fit.stations),
         "contribution_m",
     )
     rows.sort(key=lambda r: -r["contribution_m"])

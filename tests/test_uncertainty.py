@@ -187,9 +187,11 @@ def test_wire_bias_is_a_stated_input_that_does_not_average_down(case):
     averages down like 1/sqrt(m)."""
     lin, rec, camera = case["lin"], case["rec"], case["camera"]
     row = _budget_row(lin, U.WIRE_BIAS_ROW)
-    # Default: a share of the image's longer side (700 x 525 px here).
+    # Default: read from the fitted wire, hypot(0.05 lsf, 1.5 scatter).
     assert rec.wire_bias_px is None
-    assert row["std"] == pytest.approx(1.5e-4 * 700)
+    st = case["m"].fit.stations
+    assert row["std"] == pytest.approx(np.hypot(0.05 * st.lsf_std_px, 1.5 * st.residual_rms_px))
+    assert 0.0 < row["std"] < 2.0 * st.lsf_std_px
     b = row["std"]
     with jax.enable_x64(True):
         none = U.linear_budget(case["m"].fit, rec.with_(wire_bias_px=0.0), camera)
