@@ -110,7 +110,7 @@ def placed(
     )
 
 
-WIRE_BIAS_PX = None  # None: the library's default (a share of the image size); --wire-bias-px
+WIRE_BIAS_PX = None  # None: the library's default (read from the photo); --wire-bias-px
 
 
 def record_for(scene, range_sigma_m: float) -> dict:
@@ -249,7 +249,7 @@ def markdown(rows: list[dict]) -> str:
         + (
             f"systematic wire localisation {WIRE_BIAS_PX:g} px. "
             if WIRE_BIAS_PX is not None
-            else "systematic wire localisation: the library default (1.5e-4 of the image's longer side). "
+            else "systematic wire localisation: the library default (read from the photo: hypot(0.05 lsf std, 1.5 x the wire points' scatter)). "
         )
         + '`measure(..., uncertainty="linear")`. Shares are of u^2(sag).\n',
         "| case | d (m, to midspan) | range u (m) | status | u(sag) (mm) | u/sag | ranges | clicks | camera | levelling | wire | top rows (contribution, mm) | (r1 s1 + r2 s2)/sag | range rows mm (symmetric-view expectation) | fy row mm (S u(fy)/fy) | end 1 x row mm (2 S/span r1 u/f) |",

@@ -12,6 +12,8 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import re
+from pathlib import Path
 
 import cv2
 import jax
@@ -445,3 +447,16 @@ def test_cli_names_the_bad_conductor_entry(three, tmp_path):
     assert code == 1
     assert out.startswith(f"{bad}: ERROR: conductors[2] ('B'): 'ranges_m[2]' = 44000 m")
     assert "Millimetres typed as metres?" in out
+
+
+def test_readme_quotes_the_three_phase_line(three, monkeypatch):
+    """The summary line the README quotes for this photo is what the CLI
+    prints now (run from the record's folder, as the README's path shows)."""
+    path, _, _ = three
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    quoted = re.search(r"```\n(three\.json \[A\]: .*?)\n```", readme, flags=re.S)
+    assert quoted, "README quotes no 'three.json [A]:' line"
+    monkeypatch.chdir(path.parent)
+    code, out, _ = _run_cli("measure", path.name, "--no-cache")
+    assert code == 0
+    assert out.splitlines()[0] == quoted.group(1)
