@@ -8,9 +8,11 @@ clicked ends can. The rule, in order:
 
 1. **Wire-like** hypotheses: the curve lies on a ridge along at least
    `MIN_SUPPORT` of its segments (`_refine.analyse_stations`).
-2. **The clicks decide** among them. Each hypothesis has an end chi-square,
-   sum over both ends of (|end - click| / click sigma)^2: where the wires
-   touch, the catenary through the clicked ends is what tells them apart.
+2. **The clicks decide** among them. Each hypothesis has a click
+   chi-square, the sum over both ends of (component of (end - click) across
+   the wire / click sigma)^2 (`Hypothesis.click_chi2`; an end may slide
+   along its wire): where the wires touch, the catenary through the clicked
+   ends is what tells them apart.
    Its log-odds against the best is half the chi-square difference; a
    hypothesis within `CLICK_MARGIN` of the best cannot be excluded, so two or
    more such distinct curves are `ambiguous` (each candidate's sag is kept).
@@ -172,6 +174,19 @@ class Hypothesis:
         return float(np.sum(self.end_shift_sigmas**2))
 
     @property
+    def click_chi2(self) -> float:
+        """How badly the curve's ends miss the clicks, for telling wires
+        apart: the across-wire components only (sum over both ends, in click
+        sigmas squared; `end_chi2` where they were not measured). An end may
+        slide ALONG its wire, and does whenever the ranges, camera or
+        levelling put the catenary's shape slightly off, so an along-wire
+        slide says nothing about which wire was clicked; a neighbour's ends
+        sit on other insulators, across the wire."""
+        if self.end_across_sigmas is None:
+            return self.end_chi2
+        return float(np.sum(np.asarray(self.end_across_sigmas) ** 2))
+
+    @property
     def support(self) -> float:
         return float(self.stations.support_fraction)
 
@@ -189,6 +204,7 @@ class Hypothesis:
             if self.end_across_sigmas is None
             else np.asarray(self.end_across_sigmas).tolist(),
             "end_chi2": self.end_chi2,
+            "click_chi2": self.click_chi2,
             "fitness": self.fitness,
             "support_fraction": st.support_fraction,
             "beside_segments": int(np.sum(st.segments == -1)),
@@ -332,7 +348,7 @@ def choose(hyps: list[Hypothesis]) -> Choice:
         raise ValueError("choose() needs at least one hypothesis")
     checks = [own_checks(h) for h in hyps]  # (status, reason, detail) each
     wire_like = [reason in WIRE_LIKE for _, reason, _ in checks]
-    chi2 = np.array([h.end_chi2 for h in hyps])
+    chi2 = np.array([h.click_chi2 for h in hyps])
     support = np.array([h.support for h in hyps])
     fitness = np.array([h.fitness for h in hyps])
     comp = np.flatnonzero([reason in COMPETING for _, reason, _ in checks])
