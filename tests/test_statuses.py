@@ -352,3 +352,42 @@ def test_choose_on_hand_made_hypotheses():
     loose_far = hyp(1.0, [0.6, 0.6], rms=0.6)
     ch = C.choose([tight, loose_far])
     assert ch.status == R.OK and ch.index == 0
+
+
+def test_an_end_sliding_along_its_wire_does_not_make_a_neighbour_win():
+    """Wires are told apart by the across-wire part of the end shifts: the
+    clicked wire's ends slid 2.2 click sigmas ALONG it (the ranges or the
+    levelling bend the catenary slightly) and 0.2 across; a neighbour's ends
+    are 1 sigma off, mostly across. The neighbour must not win (with the
+    full shifts it would, by a log-odds of 3.8: family 1 seed 8 #51 and #252
+    in noisy coverage trials, 7-9 px off, +5-6 % sag "ok")."""
+
+    class St:
+        support_fraction = 1.0
+        residual_rms_px = 0.3
+        lsf_std_px = 1.0
+        segments = np.ones(16, int)
+        segment_offset_px = np.zeros(16)
+
+    def hyp(shift, across):
+        return C.Hypothesis(
+            k=1.0,
+            ends_px=np.zeros((2, 2)),
+            curve_px=np.zeros((4, 2)),
+            fitness=1.0,
+            stations=St(),
+            polish={},
+            end_shift_sigmas=np.asarray(shift, float),
+            source="test",
+            end_across_sigmas=np.asarray(across, float),
+        )
+
+    clicked = hyp([2.2, 2.2], [0.2, 0.2])
+    neighbour = hyp([1.0, 1.0], [0.9, 0.9])
+    assert neighbour.end_chi2 < clicked.end_chi2 and clicked.click_chi2 < neighbour.click_chi2
+    ch = C.choose([neighbour, clicked])
+    assert (ch.status, ch.reason) == (R.AMBIGUOUS, "rival")
+    # Far enough across, the neighbour is excluded and the clicked wire wins.
+    far = hyp([1.0, 3.0], [1.0, 3.0])
+    ch = C.choose([far, clicked])
+    assert (ch.status, ch.index) == (R.OK, 1)
