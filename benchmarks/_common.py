@@ -83,6 +83,18 @@ def write_results(
     return pj, pm
 
 
+def scalars(d: dict) -> dict:
+    """The scalar entries of a diagnostics dict (the estimator's keys change;
+    keep them all for offline analysis)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, (bool, int, float, str)) or v is None:
+            out[k] = v
+        elif isinstance(v, (np.floating, np.integer, np.bool_)):
+            out[k] = v.item()
+    return out
+
+
 def _timed(fn, *args):
     """(fn(*args), seconds): the task a cluster worker runs for `map_scenes`."""
     import time

@@ -55,7 +55,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import broad_set as bs  # noqa: E402
-from _common import RESULTS, map_scenes, write_results  # noqa: E402
+from _common import RESULTS, map_scenes, scalars, write_results  # noqa: E402
 
 from sagjax import measure, synth  # noqa: E402
 from sagjax.synth import family2 as f2  # noqa: E402
@@ -188,17 +188,6 @@ def render_trial(family: int, spec, i: int):
     return spec, f2.render_family2(spec, seed=i)
 
 
-def _scalars(d: dict) -> dict:
-    """The diagnostics' scalar entries (kept for offline analysis)."""
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, (bool, int, float, str)) or v is None:
-            out[k] = v
-        elif isinstance(v, (np.floating, np.integer, np.bool_)):
-            out[k] = v.item()
-    return out
-
-
 def scene_summary(spec, scene) -> dict:
     """Geometry and appearance numbers used to split the results."""
     tr = scene.truth
@@ -270,8 +259,10 @@ def run_trial(
         "merge_delta_chi2": [
             None if t is None else t.delta_chi2
             for t in (m.fit.surroundings or {}).get("merge_tests", [])
-        ] if m.fit is not None and hasattr(m.fit, "surroundings") else None,
-        "diagnostics": _scalars(m.diagnostics),
+        ]
+        if m.fit is not None and hasattr(m.fit, "surroundings")
+        else None,
+        "diagnostics": scalars(m.diagnostics),
         # How far the fitted curve is from the true wire (ok on a wrong curve:
         # > 1 px RMS, as in benchmarks/families.py), and the scene's blur.
         "curve_rms_px": bs.curve_rms(m.curve_px, np.asarray(scene.truth["centreline_px"], float))[

@@ -52,7 +52,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import broad_set as bs  # noqa: E402  (shared geometry, diagnosis and picture helpers)
-from _common import RESULTS, write_results  # noqa: E402
+from _common import RESULTS, scalars, write_results  # noqa: E402
 
 import sagjax  # noqa: E402
 from sagjax import synth  # noqa: E402
@@ -146,17 +146,6 @@ def scene_summary(family: int, spec, truth: dict) -> dict:
     return out
 
 
-def _scalars(d: dict) -> dict:
-    """The diagnostics' scalar entries (the estimator's keys change; keep them all)."""
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, (bool, int, float, str)) or v is None:
-            out[k] = v
-        elif isinstance(v, (np.floating, np.integer, np.bool_)):
-            out[k] = v.item()
-    return out
-
-
 def run_scene(family: int, i: int, spec, set_seed: int, noisy: bool, fail_dir: Path | None):
     t0 = time.perf_counter()
     scene = render_of(family, spec, RENDER_SEED_STRIDE * set_seed + i)
@@ -201,7 +190,7 @@ def run_scene(family: int, i: int, spec, set_seed: int, noisy: bool, fail_dir: P
         "ok_wrong": bool(ok and rms > RMS_OK_PX),
         "ok_wrong_half_fwhm": bool(ok and rms > HALF_FWHM * fwhm),
         "lost": bool(not ok and rms <= RMS_OK_PX),
-        "diagnostics": _scalars(m.diagnostics) if m is not None else {},
+        "diagnostics": scalars(m.diagnostics) if m is not None else {},
         "perturbation": perturbation,
         "time_s": {"render": t_render, "support": t_support, "measure": t_measure},
     }

@@ -41,9 +41,17 @@ def main() -> None:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for path in cases:
-        name = path.name.replace(".record.json", "") if path.parent.name != "real-photo" else "real-photo"
+        name = (
+            path.name.replace(".record.json", "")
+            if path.parent.name != "real-photo"
+            else "real-photo"
+        )
         truth_path = path.with_name(path.name.replace(".record.json", ".truth.json"))
-        truth = json.loads(truth_path.read_text()) if truth_path.exists() and truth_path != path else None
+        truth = (
+            json.loads(truth_path.read_text())
+            if truth_path.exists() and truth_path != path
+            else None
+        )
         m = sagjax.measure(path)
         d = m.diagnostics
         cand = d["candidate_sag_m"]
@@ -72,7 +80,10 @@ def main() -> None:
                 "hypotheses": d.get("hypotheses"),
             }
         )
-        f = (lambda v, s: "-" if v is None else format(v, s))
+
+        def f(v, s):
+            return "-" if v is None else format(v, s)
+
         lines.append(
             f"| {name} | {m.status} | {d.get('choice_reason') or '-'} | {cand:.3f} m | "
             f"{f(truth and truth['sag_m'], '.3f')} | {f(err, '+.2f')} % | {f(rms, '.2f')} px | "

@@ -424,7 +424,11 @@ def line_width_m(merge_tests, on: np.ndarray, m_per_px: np.ndarray) -> float:
     """Median over the segments in `on` (with a test) of the single-line
     fit's bar width in metres (`m_per_px`: the segment's range / focal
     length); NaN if none."""
-    w = [t.one.bar_px * s for t, o, s in zip(merge_tests, on, m_per_px, strict=True) if o and t is not None]
+    w = [
+        t.one.bar_px * s
+        for t, o, s in zip(merge_tests, on, m_per_px, strict=True)
+        if o and t is not None
+    ]
     return float(np.median(w)) if w else float("nan")
 
 

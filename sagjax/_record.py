@@ -111,7 +111,9 @@ def default_wire_bias_px(scatter_px: float, lsf_std_px: float) -> float:
     scatter = float(scatter_px) if np.isfinite(scatter_px) else 0.0
     lsf = float(lsf_std_px) if np.isfinite(lsf_std_px) else 0.0
     return float(
-        np.hypot(DEFAULTS["wire_bias_blur_share"] * lsf, DEFAULTS["wire_bias_per_scatter"] * scatter)
+        np.hypot(
+            DEFAULTS["wire_bias_blur_share"] * lsf, DEFAULTS["wire_bias_per_scatter"] * scatter
+        )
     )
 
 

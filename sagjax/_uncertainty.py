@@ -621,7 +621,7 @@ def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None
             "image_fit_sag_m": image_sag,
             "shift_m": lin.sag_m - image_sag,
             "shift_u": (lin.sag_m - image_sag) / lin.std_m if lin.std_m > 0 else None,
-        }
+        },
     }
     sag = lin.sag_m
     if kind == "none":
