@@ -28,6 +28,12 @@ input errors (sum of sensitivity x error) and the rest (wire localisation,
 model and image effects), which tells which part of the uncertainty model is
 mis-stated when coverage is off.
 
+`--family 2` draws the scenes from the second generator instead
+(`synth.family2.family2_set`, at their own sizes, 2-25 MP) with the same
+perturbation of the inputs. Each trial also records how far the fitted curve
+is from the true wire (`curve_rms_px`): an ok answer more than 1 px RMS off
+is reported as an ok answer on a wrong curve.
+
 Trials are appended to a JSONL checkpoint as they finish; rerunning resumes.
 Run it in the background:
 
