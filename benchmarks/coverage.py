@@ -352,6 +352,26 @@ def _lin_iv(r):
     return r["linear"]["interval_95_m"]
 
 
+IMAGE_SHARE = 1.5e-4  # the systematic wire term's fixed share of the image before 588573b
+
+
+def _image_share_iv(r):
+    """The linear interval with the systematic wire row at IMAGE_SHARE of the
+    longer image side instead of the library's (the row is sensitivity x b,
+    so it rescales; the other rows and the estimate stay)."""
+    row = next((x for x in r["budget"] if x["input"] == "wire localisation, systematic"), None)
+    u = r["linear"]["std_m"]
+    if row is None or not row["std"]:
+        return r["linear"]["interval_95_m"]
+    b_old = IMAGE_SHARE * max(r["scene"]["image_size_px"])
+    u_old = math.sqrt(
+        max(u**2 - row["contribution_m"] ** 2, 0.0)
+        + (row["contribution_m"] * b_old / row["std"]) ** 2
+    )
+    k = r["linear"].get("coverage_factor", 2.0)
+    return [r["linear"]["sag_m"] - k * u_old, r["linear"]["sag_m"] + k * u_old]
+
+
 def _mc_iv(r):
     return r["mcmc"]["interval_95_m"]
 
@@ -543,24 +563,18 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
         return {k: _cov(v, iv) for k, v in sorted(groups.items())}
 
     top = lambda r: r["budget"][0]["input"]  # noqa: E731
+    lab_field = lambda r: "lab" if r["scene"]["lab"] else "field"  # noqa: E731
+    clutter = lambda r: (  # noqa: E731
+        "clutter conductors" if r["scene"]["n_clutter_conductors"] else "no clutter conductor"
+    )
     splits = {
         "by_top_input_linear": by(top, with_iv, _lin_iv),
         "by_top_input_mcmc": by(top, mc, _mc_iv),
         "by_range_sigma_linear": by(_range_class, with_iv, _lin_iv),
         "by_range_sigma_mcmc": by(_range_class, mc, _mc_iv),
         "by_distance_linear": by(_distance_class, with_iv, _lin_iv),
-        "by_lab_field_linear": by(
-            lambda r: "lab" if r["scene"]["lab"] else "field", with_iv, _lin_iv
-        ),
-        "by_clutter_linear": by(
-            lambda r: (
-                "clutter conductors"
-                if r["scene"]["n_clutter_conductors"]
-                else "no clutter conductor"
-            ),
-            with_iv,
-            _lin_iv,
-        ),
+        "by_lab_field_linear": by(lab_field, with_iv, _lin_iv),
+        "by_clutter_linear": by(clutter, with_iv, _lin_iv),
         "by_distortion_linear": by(
             lambda r: "distorted lens" if r["scene"]["has_distortion"] else "no distortion",
             with_iv,
@@ -582,6 +596,17 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
             lambda r: "valid" if r["linear"]["valid"] else "flagged invalid", with_iv, _lin_iv
         ),
     }
+    # The same strata with the systematic wire row replayed at the fixed
+    # image-size share the library used before 588573b (1.5e-4 of the longer
+    # side): same fit, same sensitivities, only that row rescaled. What the
+    # scene-read term changed, on the same trials.
+    for name, fn in (
+        ("lab_field", lab_field),
+        ("clutter", clutter),
+        ("distance", _distance_class),
+        ("nearest_conductor", _near_class),
+    ):
+        splits[f"by_{name}_linear_image_share_replayed"] = by(fn, with_iv, _image_share_iv)
     lvm = [r["linear_vs_mcmc"] for r in mc]
     lvm_sum = {}
     if lvm:
