@@ -886,6 +886,7 @@ def main(argv=None) -> int:
         "command": "python benchmarks/coverage.py"
         + (" --quick" if args.quick else f" --n {n}")
         + (f" --seed {args.seed}" if args.seed else "")
+        + (f" --max-scenes {args.max_scenes}" if args.max_scenes else "")
         + (" --family 2" if args.family == 2 else "")
         + (f" --image-px {TARGET_PX}" if TARGET_PX != 2000 else "")
         + (" --no-mcmc" if args.no_mcmc else ""),
