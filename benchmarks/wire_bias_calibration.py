@@ -29,7 +29,15 @@ seed 1, the candidate failed on seed 5 (field 89.7 % vs 92.6 % for the
 image-size default; `results/coverage_seed5_evidence_term.md`) and is not
 the library's default.
 
-    python benchmarks/wire_bias_calibration.py CHECKPOINT.jsonl [--write NAME]
+`--feature scatter` uses d = the RMS scatter of the wire points about the
+fitted curve (`wire_residual_rms_px`) instead: the library's default since
+588573b is b = hypot(0.05 lsf, 1.5 x scatter), chosen on seed 6
+(`results/wire_bias_calibration_scatter_seed6.md`; a checkpoint made with
+either term works, since each trial carries its own b) and reported on fresh
+seed 9 and family 2 seed 22 (`results/coverage_seed9.md`,
+`coverage_f2_seed22.md`).
+
+    python benchmarks/wire_bias_calibration.py CHECKPOINT.jsonl [--feature offset|scatter] [--write NAME]
 """
 
 from __future__ import annotations
@@ -60,8 +68,12 @@ def strata(r) -> dict[str, str]:
     }
 
 
-def trial_arrays(rows: list[dict]) -> dict[str, np.ndarray]:
-    """Per trial: error, old std, systematic row (contribution, std), features."""
+FEATURES = {"offset": "wire_centre_offset_px", "scatter": "wire_residual_rms_px"}
+
+
+def trial_arrays(rows: list[dict], feature: str = "offset") -> dict[str, np.ndarray]:
+    """Per trial: error, old std, systematic row (contribution, std), features
+    (d: the evidence named by `feature`, a key of FEATURES)."""
     out = {k: [] for k in ("err", "u", "c", "b", "lsf", "d")}
     for r in rows:
         row = next(b for b in r["budget"] if b["input"] == SYSTEMATIC_ROW)
@@ -70,7 +82,7 @@ def trial_arrays(rows: list[dict]) -> dict[str, np.ndarray]:
         out["c"].append(row["contribution_m"])
         out["b"].append(row["std"])
         out["lsf"].append(r.get("lsf_std_px") or float("nan"))
-        d = r.get("wire_centre_offset_px")
+        d = r.get(FEATURES[feature])
         out["d"].append(float("nan") if d is None else d)
     return {k: np.asarray(v, float) for k, v in out.items()}
 
@@ -123,9 +135,15 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("checkpoint", type=Path)
     ap.add_argument("--write", default=None, help="result name under benchmarks/results")
+    ap.add_argument(
+        "--feature",
+        choices=sorted(FEATURES),
+        default="offset",
+        help="the evidence d: line-model offset (session 6) or the wire points' scatter",
+    )
     args = ap.parse_args(argv)
     rows = [r for r in load_trials(args.checkpoint) if "linear" in r and r.get("budget")]
-    a = trial_arrays(rows)
+    a = trial_arrays(rows, args.feature)
     print(f"{len(rows)} trials with an interval; evidence missing in {int(np.isnan(a['d']).sum())}")
     grid = []
     for f in FLOORS:
@@ -143,7 +161,10 @@ def main(argv=None) -> int:
                 }
             )
     grid.sort(key=lambda g: (round(g["worst_off_band"], 3), g["mean_width_pct"]))
-    lines = ["| floor x lsf | evidence x d | worst stratum off 93-97 % | coverage all | mean width % |"]
+    lines = [f"Evidence d = `{FEATURES[args.feature]}`.", ""]
+    lines.append(
+        "| floor x lsf | evidence x d | worst stratum off 93-97 % | coverage all | mean width % |"
+    )
     lines.append("|---|---|---|---|---|")
     for g in grid[:15]:
         lines.append(
@@ -160,9 +181,11 @@ def main(argv=None) -> int:
             f"{100 * t['band'][0]:.1f}-{100 * t['band'][1]:.1f} % | {t['mean_width_pct']:.2f} |"
         )
     old = table(rows, a, a["u"])
-    lines += ["", "Old fixed term (as measured):", ""]
+    lines += ["", "The term the checkpoint was made with (as measured):", ""]
     for t in old:
-        lines.append(f"- {t['stratum']} / {t['value']}: n {t['n']}, {100 * t['coverage']:.1f} %, width {t['mean_width_pct']:.2f} %")
+        lines.append(
+            f"- {t['stratum']} / {t['value']}: n {t['n']}, {100 * t['coverage']:.1f} %, width {t['mean_width_pct']:.2f} %"
+        )
     text = "\n".join(lines)
     print(text)
     if args.write:
@@ -170,7 +193,7 @@ def main(argv=None) -> int:
             args.write,
             {"checkpoint": str(args.checkpoint), "grid": grid, "old": old},
             f"Calibration of the systematic wire term from `{args.checkpoint}`.\n\n" + text + "\n",
-            rerun=f"python benchmarks/wire_bias_calibration.py {args.checkpoint} --write {args.write}",
+            rerun=f"python benchmarks/wire_bias_calibration.py {args.checkpoint} --feature {args.feature} --write {args.write}",
         )
     return 0
 
