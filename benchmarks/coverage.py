@@ -64,6 +64,7 @@ import broad_set as bs  # noqa: E402
 from _common import RESULTS, map_scenes, scalars, write_results  # noqa: E402
 
 from sagjax import measure, synth  # noqa: E402
+from sagjax._uncertainty import WIRE_BIAS_ROW  # noqa: E402
 from sagjax.synth import family2 as f2  # noqa: E402
 
 TARGET_PX = 2000  # longer image side: moderate, and one image size (one compile)
@@ -355,19 +356,23 @@ def _lin_iv(r):
 IMAGE_SHARE = 1.5e-4  # the systematic wire term's fixed share of the image before 588573b
 
 
+def restated_std(u, contribution, b, b_new):
+    """A linear std with its systematic wire row re-stated for another b: the
+    row is sensitivity x b, so u_new^2 = u^2 - c^2 + (c b_new / b)^2 (first
+    order: the refit's small shift with b is ignored). Arrays or floats."""
+    rest = np.maximum(np.square(u) - np.square(contribution), 0.0)
+    return np.sqrt(rest + np.square(np.asarray(contribution) / np.maximum(b, 1e-12) * b_new))
+
+
 def _image_share_iv(r):
     """The linear interval with the systematic wire row at IMAGE_SHARE of the
-    longer image side instead of the library's (the row is sensitivity x b,
-    so it rescales; the other rows and the estimate stay)."""
-    row = next((x for x in r["budget"] if x["input"] == "wire localisation, systematic"), None)
-    u = r["linear"]["std_m"]
+    longer image side instead of the library's (the other rows and the
+    estimate stay)."""
+    row = next((x for x in r["budget"] if x["input"] == WIRE_BIAS_ROW), None)
     if row is None or not row["std"]:
         return r["linear"]["interval_95_m"]
     b_old = IMAGE_SHARE * max(r["scene"]["image_size_px"])
-    u_old = math.sqrt(
-        max(u**2 - row["contribution_m"] ** 2, 0.0)
-        + (row["contribution_m"] * b_old / row["std"]) ** 2
-    )
+    u_old = float(restated_std(r["linear"]["std_m"], row["contribution_m"], row["std"], b_old))
     k = r["linear"].get("coverage_factor", 2.0)
     return [r["linear"]["sag_m"] - k * u_old, r["linear"]["sag_m"] + k * u_old]
 

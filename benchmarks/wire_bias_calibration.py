@@ -50,9 +50,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_results  # noqa: E402
-from coverage import _distance_class, _near_class, load_trials, wilson  # noqa: E402
+from coverage import (  # noqa: E402
+    _distance_class,
+    _near_class,
+    load_trials,
+    wilson,
+)
+from coverage import restated_std as restate
 
-SYSTEMATIC_ROW = "wire localisation, systematic"
+from sagjax._uncertainty import WIRE_BIAS_ROW as SYSTEMATIC_ROW  # noqa: E402
+
 FLOORS = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3)
 EVIDENCE = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0)
 
@@ -92,8 +99,7 @@ def restated_std(a: dict[str, np.ndarray], floor: float, evidence: float) -> np.
     a trial without the evidence keeps its old term."""
     b_new = np.hypot(floor * a["lsf"], evidence * np.nan_to_num(a["d"], nan=0.0))
     b_new = np.where(np.isfinite(a["d"]) & np.isfinite(a["lsf"]), b_new, a["b"])
-    rest = np.maximum(a["u"] ** 2 - a["c"] ** 2, 0.0)
-    return np.sqrt(rest + (a["c"] / np.maximum(a["b"], 1e-12) * b_new) ** 2)
+    return restate(a["u"], a["c"], a["b"], b_new)
 
 
 def table(rows, a, u) -> list[dict]:

@@ -47,7 +47,8 @@ from ._refine import result_code, wire_points
 # polynomials P_0..P_{N_BIAS-1} normalised to unit RMS over the wire points
 # and beta_j ~ N(0, b^2 / N_BIAS), so the field's expected RMS is b, the
 # record's `wire_bias_px` (default: from the wire points' scatter and the
-# blur, see _record). Random scatter averages down over hundreds of stations; a bias that is smooth along the span does not, and the sag is
+# blur, see _record). Random scatter averages down over hundreds of
+# stations; a bias that is smooth along the span does not, and the sag is
 # most sensitive to exactly that (a bent-up middle reads as less sag).
 N_BIAS = 4
 
@@ -195,6 +196,12 @@ def wire_bias_px(rec, stations) -> float:
     if rec.wire_bias_px is not None:
         return float(rec.wire_bias_px)
     return default_wire_bias_px(stations.residual_rms_px, stations.lsf_std_px)
+
+
+def problem_bias_px(prior_std: np.ndarray) -> float:
+    """The systematic wire term b (px) a problem was built with (its N_BIAS
+    Legendre coefficients each have std b / sqrt(N_BIAS))."""
+    return float(np.sqrt(N_BIAS) * np.asarray(prior_std)[_BIAS][0])
 
 
 def build_problem(fit, rec, camera: Camera) -> tuple[Problem, np.ndarray]:
@@ -360,7 +367,7 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
         np.asarray(problem.prior_mean),
         std,
         (m, sigma_wire),
-        wire_bias_px(rec, fit.stations),
+        problem_bias_px(std),
         "contribution_m",
     )
     rows.sort(key=lambda r: -r["contribution_m"])
@@ -713,7 +720,6 @@ def propagate_linear(lin: Linear, jac_theta: np.ndarray, units) -> tuple[np.ndar
     std = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", G, lin.cov, G), 0.0))
     m_pad = int(problem.wire_px.shape[0])
     prior_std = np.asarray(problem.prior_std)
-    bias_std_px = float(np.sqrt(N_BIAS) * prior_std[_BIAS][0])
     all_rows = [
         budget_rows(
             g @ A,
@@ -722,7 +728,7 @@ def propagate_linear(lin: Linear, jac_theta: np.ndarray, units) -> tuple[np.ndar
             np.asarray(problem.prior_mean),
             prior_std,
             (lin.n_wire, lin.wire_sigma_px),
-            bias_std_px,
+            problem_bias_px(prior_std),
             f"contribution_{unit}",
         )
         for g, unit in zip(G, units, strict=True)
