@@ -304,31 +304,38 @@ def test_the_right_one_of_three_conductors_by_the_clicks():
         assert m.diagnostics["sag_ratio"] == pytest.approx(ratio, rel=0.01), true_sag
 
 
+class _Stations:
+    """The StationReport fields `_conductor.choose` reads, made by hand."""
+
+    def __init__(self, support, rms=0.3, beside=0):
+        self.support_fraction = support
+        self.residual_rms_px = rms
+        self.lsf_std_px = 1.0
+        self.segments = np.array(
+            [1] * int(16 * support) + [-1] * beside + [0] * (16 - int(16 * support) - beside)
+        )
+        self.segment_offset_px = np.zeros(16)
+
+
+def _hyp(support, shift, across=None, **kw):
+    """A hand-made hypothesis: its support, end shifts (click sigmas) and, if
+    given, their across-wire components; `kw` goes to _Stations."""
+    return C.Hypothesis(
+        k=1.0,
+        ends_px=np.zeros((2, 2)),
+        curve_px=np.zeros((4, 2)),
+        fitness=1.0,
+        stations=_Stations(support, **kw),
+        polish={},
+        end_shift_sigmas=np.asarray(shift, float),
+        source="test",
+        end_across_sigmas=None if across is None else np.asarray(across, float),
+    )
+
+
 def test_choose_on_hand_made_hypotheses():
     """The rule itself, without images: a fainter curve nearer the clicks doubts a clear one."""
-
-    class St:
-        def __init__(self, support, rms=0.3, beside=0):
-            self.support_fraction = support
-            self.residual_rms_px = rms
-            self.lsf_std_px = 1.0
-            self.segments = np.array(
-                [1] * int(16 * support) + [-1] * beside + [0] * (16 - int(16 * support) - beside)
-            )
-            self.segment_offset_px = np.zeros(16)
-
-    def hyp(support, shift, **kw):
-        return C.Hypothesis(
-            k=1.0,
-            ends_px=np.zeros((2, 2)),
-            curve_px=np.zeros((4, 2)),
-            fitness=1.0,
-            stations=St(support, **kw),
-            polish={},
-            end_shift_sigmas=np.asarray(shift, float),
-            source="test",
-        )
-
+    hyp = _hyp
     clear = hyp(1.0, [2.0, 1.5])
     faint = hyp(0.5, [0.1, 0.1])
     assert C.choose([clear, faint]).reason == "fainter_rival"
@@ -362,25 +369,8 @@ def test_an_end_sliding_along_its_wire_does_not_make_a_neighbour_win():
     full shifts it would, by a log-odds of 3.8: family 1 seed 8 #51 and #252
     in noisy coverage trials, 7-9 px off, +5-6 % sag "ok")."""
 
-    class St:
-        support_fraction = 1.0
-        residual_rms_px = 0.3
-        lsf_std_px = 1.0
-        segments = np.ones(16, int)
-        segment_offset_px = np.zeros(16)
-
     def hyp(shift, across):
-        return C.Hypothesis(
-            k=1.0,
-            ends_px=np.zeros((2, 2)),
-            curve_px=np.zeros((4, 2)),
-            fitness=1.0,
-            stations=St(),
-            polish={},
-            end_shift_sigmas=np.asarray(shift, float),
-            source="test",
-            end_across_sigmas=np.asarray(across, float),
-        )
+        return _hyp(1.0, shift, across)
 
     clicked = hyp([2.2, 2.2], [0.2, 0.2])
     neighbour = hyp([1.0, 1.0], [0.9, 0.9])
