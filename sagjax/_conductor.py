@@ -43,6 +43,13 @@ clicked ends can. The rule, in order:
      a ridge that is two wires, a blend. `MERGE_MIN_SEGMENTS` such
      segments make the answer `ambiguous` ("merged_neighbour"), with where
      on the span.
+   - *A conductor beside it that the station map does not resolve.* The
+     same two-line fits put the curve on one line and a second line beside
+     it, on one side, in at least `CLOSE_MIN_SEGMENTS` segments: the sweep
+     saw one ridge, so that wire was never a hypothesis. It is fitted as a
+     curve of its own on the two-line centres, ends bound to the clicks, and
+     judged by the clicks as in rule 2: within `CLICK_MARGIN` of the winner,
+     `ambiguous` ("close_neighbour"), with its sag.
    - *A curve on background texture.* The same segment statistic is
      measured on parallel curves well away from the winner (`_refine.
      clutter_snr`): where the background itself offers a ridge within
@@ -127,6 +134,21 @@ MERGE_ONE_ON_WIDTHS = (
 # On family 1 seed 0 (120 scenes) no right answer has such a segment; the
 # one blend among the ok answers (#48, 1.41 px off) has one.
 MERGE_MIN_SEGMENTS = 1
+# An unresolved neighbour (rule 4). Two conductors closer than ~2 line-spread
+# stds are one ridge on the station map: the hypothesis sweep sees one peak,
+# the curve follows one of the two, and the other is never a hypothesis, so
+# the clicks were never asked about it (family 2 seed 22, #47: the true wire
+# 2.5-3.6 px from a neighbour that read -4.6 % "ok"). The two-line fit of the
+# segment profiles resolves it: where it puts the curve on one line
+# (within CLOSE_ON_WIDTHS of the line's width) and a second line on the same
+# side in at least CLOSE_MIN_SEGMENTS segments, that line is fitted as a curve
+# of its own, ends bound to the clicks like any hypothesis
+# (`_refine.close_line_rivals`), and judged by the clicks as in rule 2:
+# within CLICK_MARGIN of the winner it is a rival the photo cannot exclude.
+CLOSE_ON_WIDTHS = 0.5
+# Three segments: the fewest that fix a curve's shape (offset, tilt, sag) on
+# their own rather than leave it to the click prior.
+CLOSE_MIN_SEGMENTS = 3
 # Background clutter (rule 4). A junk curve can reach MIN_SUPPORT where the
 # background alone offers a ridge on ~half of the segments; on family 1
 # seed 0 the right ok answers have a clutter rate of at most 0.5 and stand
@@ -224,7 +246,7 @@ class Choice:
     status: str
     reason: (
         str  # "", "no_wire", "partial", "rival", "fainter_rival", "beside", "scatter", "end_slid",
-        # "merged_neighbour", "clutter"
+        # "merged_neighbour", "close_neighbour", "too_wide", "clutter"
     )
     confidence: float
     competitors: list[int] = field(default_factory=list)  # indices that could not be excluded
@@ -412,6 +434,27 @@ def merged_segments(tests) -> np.ndarray:
     return np.array([merged(t) for t in tests], bool)
 
 
+def close_line_offsets(tests, side: int) -> np.ndarray:
+    """Per segment, the signed offset (px, along the stations' normals) of a
+    second line that the two-line fit resolves on `side` (+1 or -1) of the
+    curve while the curve sits on the other line; NaN elsewhere (`tests`
+    from `_lineprofile.segment_merge_tests`, None for a segment without
+    one). Thresholds as rule 4's merge test: delta chi-square and the weaker
+    line's share. All NaN where fewer than `CLOSE_MIN_SEGMENTS` segments
+    show it."""
+    off = np.full(len(tests), np.nan)
+    for i, t in enumerate(tests):
+        if t is None or t.delta_chi2 < MERGE_DELTA_CHI2 or t.minor_share < MERGE_MIN_SHARE:
+            continue
+        c = np.asarray(t.two.centres_px, np.float64)
+        near = int(np.argmin(np.abs(c)))
+        if abs(c[near]) <= CLOSE_ON_WIDTHS * t.two.width_px and np.sign(c[1 - near]) == side:
+            off[i] = c[1 - near]
+    if np.isfinite(off).sum() < CLOSE_MIN_SEGMENTS:
+        off[:] = np.nan
+    return off
+
+
 def clutter_rate(clutter_snr: np.ndarray, snr_min: float) -> float:
     """Median over the parallel curves of the share of their segments where
     the background alone offers a ridge of at least `snr_min` (the segment
@@ -439,13 +482,17 @@ def surroundings(
     clutter_snr: np.ndarray,
     snr_min: float,
     width_m: float = float("nan"),
+    close_rivals: tuple = (),
 ) -> Choice:
     """Rule 4 on an ok choice: refuse a winner merged with a neighbour, one
-    that follows a band far wider than a conductor (`width_m`, from
-    `line_width_m`), or one that does not stand out from the background's
-    own ridges. `own_snr`: the winner's segment SNRs (on the curve),
-    `clutter_snr`: the parallel curves' (`_refine.segment_snr` /
-    `clutter_snr`), `snr_min`: the segment test's threshold."""
+    beside a neighbour the station map does not resolve that the clicks
+    cannot exclude (`close_rivals`: dicts with the neighbour's `log_odds`
+    against the winner, from `_refine.close_line_rivals`), one that follows
+    a band far wider than a conductor (`width_m`, from `line_width_m`), or
+    one that does not stand out from the background's own ridges.
+    `own_snr`: the winner's segment SNRs (on the curve), `clutter_snr`: the
+    parallel curves' (`_refine.segment_snr` / `clutter_snr`), `snr_min`: the
+    segment test's threshold."""
     if choice.status != R.OK:
         return choice
     detail = dict(choice.detail) | {"line_width_m": width_m}
@@ -465,6 +512,16 @@ def surroundings(
         return dataclasses.replace(
             choice, status=R.AMBIGUOUS, reason="merged_neighbour", detail=detail
         )
+    if close_rivals:
+        detail["close_rivals"] = list(close_rivals)
+        # The neighbours join the competition the confidence summarises.
+        odds = 1.0 / max(choice.confidence, 1e-12) - 1.0
+        odds += sum(np.exp(-r["log_odds"]) for r in close_rivals)
+        choice = dataclasses.replace(choice, confidence=float(1.0 / (1.0 + odds)))
+        if any(r["log_odds"] < CLICK_MARGIN for r in close_rivals):
+            return dataclasses.replace(
+                choice, status=R.AMBIGUOUS, reason="close_neighbour", detail=detail
+            )
     if width_m > MAX_LINE_WIDTH_M:
         return dataclasses.replace(choice, status=R.NO_EVIDENCE, reason="too_wide", detail=detail)
     if rate >= CLUTTER_MAX_RATE and own < CLUTTER_STANDOUT * bg:

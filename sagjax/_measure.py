@@ -304,6 +304,9 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
             "hypotheses": [h.as_dict() for h in fit.hypotheses],
             "chosen_hypothesis": choice.index,
             "merged_segments": choice.detail.get("merged_segments"),
+            # Neighbours the station map does not resolve, fitted on the
+            # two-line centres and judged by the clicks (rule 4).
+            "close_rivals": choice.detail.get("close_rivals"),
             "clutter_rate": choice.detail.get("clutter_rate"),
             "line_width_m": choice.detail.get("line_width_m"),
             "own_segment_snr": choice.detail.get("own_segment_snr"),
@@ -428,6 +431,22 @@ def _choice_message(fit, rec, model) -> str:
             f"{_where(fit, runs)}, and the curve runs between them, on neither (candidate sag "
             f"{win.sag_m:.3f} m): it may blend two wires. Photograph from where the wires "
             "separate more, or closer; check the overlay."
+        )
+    if ch.reason == "close_neighbour":
+        rivals = [r for r in d.get("close_rivals", []) if r["log_odds"] < C.CLICK_MARGIN]
+        sags = ", ".join(f"{r['sag_m']:.3f} m" for r in rivals)
+        runs = [
+            (min(r["segments"]) / len(st.segments), (max(r["segments"]) + 1) / len(st.segments))
+            for r in rivals
+        ]
+        seps = [abs(o) for r in rivals for o in r["offsets_px"]]
+        return (
+            f"a second conductor runs {min(seps):.1f}-{max(seps):.1f} px beside the fitted curve "
+            f"at {_where(fit, runs)}, too close for the wire points to separate, and it fits the "
+            f"clicked ends about as well (candidate sags {win.sag_m:.3f} m here, {sags} there; "
+            f"confidence {ch.confidence:.2f}): the clicks cannot tell which wire is meant. "
+            "Zoom in and click the attachment points exactly, or photograph from where the wires "
+            "separate more, or closer."
         )
     if ch.reason == "too_wide":
         return (

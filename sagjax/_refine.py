@@ -62,6 +62,7 @@ from ._conductor import (
     MIN_SUPPORT,
     Hypothesis,
     choose,
+    close_line_offsets,
     curves_apart_px,
     distinct,
     line_width_m,
@@ -637,8 +638,12 @@ def analyse_stations(
     rows = np.arange(len(j))
     jl, jr = np.clip(j - 1, 0, len(offs) - 1), np.clip(j + 1, 0, len(offs) - 1)
     yl, yr = prof[rows, jl], prof[rows, jr]
-    off = _locate(loc, pts, normals, offs, prof, j) if loc is not None else (
-        offs[j] + subpixel_peak(prof, j, SUBPIXEL_SPAN_PX / PROFILE_STEP_PX) * SUBPIXEL_SPAN_PX
+    off = (
+        _locate(loc, pts, normals, offs, prof, j)
+        if loc is not None
+        else (
+            offs[j] + subpixel_peak(prof, j, SUBPIXEL_SPAN_PX / PROFILE_STEP_PX) * SUBPIXEL_SPAN_PX
+        )
     )
     snr = (peak - bg_med) / bg_mad
     # A station supports the curve where a clear ridge peaks near it: a true
@@ -797,13 +802,20 @@ def wire_points(stations: StationReport, max_n: int = MAX_STATIONS):
     """Padded (t, wire px, normals, weights) of the supported stations."""
     ok = stations.supported & np.isfinite(stations.offsets_px)
     pts = stations.points_px[ok] + stations.offsets_px[ok, None] * stations.normals[ok]
-    t = stations.t_curve[ok]
+    return padded_points(stations.t_curve[ok], pts, stations.normals[ok], max_n)
+
+
+def padded_points(t, pts, normals, max_n: int = MAX_STATIONS):
+    """(t, points, normals, weights) padded to `max_n` rows with weight 0,
+    so that the jitted polish sees one shape whatever the point count (at
+    most `max_n` points are kept)."""
+    t, pts, normals = t[:max_n], pts[:max_n], normals[:max_n]
     m = len(t)
     pad = max_n - m
     w = np.concatenate([np.ones(m), np.zeros(pad)])
     t = np.concatenate([t, np.full(pad, 0.5)])
     pts = np.concatenate([pts, np.zeros((pad, 2))])
-    nrm = np.concatenate([stations.normals[ok], np.tile([[0.0, 1.0]], (pad, 1))])
+    nrm = np.concatenate([normals, np.tile([[0.0, 1.0]], (pad, 1))])
     return t, pts, nrm, w
 
 
@@ -1260,6 +1272,73 @@ def _surroundings(p: _Problem, fine: Maps, win: Hypothesis) -> dict:
     }
 
 
+def close_line_rivals(p: _Problem, win: Hypothesis, tests) -> list[dict]:
+    """Rule 4's unresolved neighbours: on each side of the winner where the
+    two-line fits resolve a second line in enough segments
+    (`_conductor.close_line_offsets`), that line's centres (each station of
+    a segment moved by the segment's offset) are fitted with the curve
+    model, ends bound to the clicks as in the polish, and the result is
+    judged as any hypothesis is: its across-wire click chi-square against
+    the winner's. The points carry the winner's own wire-point scatter as
+    their sigma (the two-line centre is no better located than the ridge
+    peak). One dict per side found (`_conductor.surroundings` reads
+    `log_odds`; the rest is for the diagnostics)."""
+    st = win.stations
+    seg = np.minimum((st.t_frac * N_SEGMENTS).astype(int), N_SEGMENTS - 1)
+    sig = max(float(st.residual_rms_px), 0.1) if np.isfinite(st.residual_rms_px) else 0.5
+    clicked = np.asarray(p.span.ends_px)
+    out = []
+    for side in (-1, 1):
+        off = close_line_offsets(tests, side)
+        if not np.isfinite(off).any():
+            continue
+        idx = np.flatnonzero(np.isfinite(off[seg]))
+        pts = st.points_px[idx] + off[seg[idx], None] * st.normals[idx]
+        tw, wp, nr, w = padded_points(st.t_curve[idx], pts, st.normals[idx])
+        k, ends, _, _, _ = polish(
+            p.model,
+            p.camera,
+            p.with_ends(win.ends_px),
+            _aot.to_device(np.float64(win.k)),
+            p.span.ends_px,
+            p.sigma,
+            _aot.to_device(tw),
+            _aot.to_device(wp),
+            _aot.to_device(nr),
+            _aot.to_device(w),
+            _aot.to_device(np.float64(sig)),
+        )
+        k, ends = float(k), np.asarray(ends)
+        if not (np.isfinite(k) and np.all(np.isfinite(ends)) and k >= 0):
+            continue
+        curve = p.curve(k, ends)
+        across = across_curve((ends - clicked) / p.click_sigma_px, curve)
+        chi2 = float(np.sum(across**2))
+        sag = span_summary(
+            p.model,
+            p.camera,
+            _aot.to_device(ends),
+            p.span.ranges_m,
+            k,
+            p.span.roll_deg,
+            p.span.pitch_deg,
+        )["sag_m"]
+        out.append(
+            {
+                "side": side,
+                "segments": np.flatnonzero(np.isfinite(off)).tolist(),
+                "offsets_px": off[np.isfinite(off)].tolist(),
+                "sag_m": float(sag),
+                "k": k,
+                "ends_px": ends.tolist(),
+                "end_across_sigmas": across.tolist(),
+                "click_chi2": chi2,
+                "log_odds": 0.5 * (chi2 - win.click_chi2),
+            }
+        )
+    return out
+
+
 def fit_refine(
     gray: np.ndarray,
     camera: Camera,
@@ -1295,6 +1374,7 @@ def fit_refine(
             around["clutter_snr"],
             SEGMENT_SNR_MIN,
             around["line_width_m"],
+            close_line_rivals(p, win, around["merge_tests"]),
         )
     p.lap("surroundings", t0)
     return _refine_fit(p, seed, fine, station_tiles, hyps, choice, around)

@@ -185,3 +185,50 @@ def test_centre_offsets_skip_unused_other_sign_and_far_lines():
     # wire is dark in most segments): none of them is a centre of this wire.
     assert np.isfinite(c[[0, 3]]).all() and np.isnan(c[[1, 2, 4]]).all()
     assert np.isnan(L.systematic_offset_px(np.full(3, np.nan), np.full(3, np.nan)))
+
+
+def test_close_line_offsets_find_the_neighbour_beside_the_curve_on_its_side():
+    # The curve on a wire, a weaker neighbour 2.5 widths below it (+u) in 4
+    # segments, a blend (curve between two lines) in one, a lone wire in the
+    # rest: only the 4 segments name an offset, on the +1 side, near 2.5 px.
+    rng = np.random.default_rng(3)
+    centres = [[0.0]] * 16
+    for i in (5, 6, 7, 8):
+        centres[i] = [0.0, 2.5]
+    centres[10] = [-1.5, 1.5]
+    prof = np.stack(
+        [
+            profile(c[:1], amp=-60.0)
+            + (profile(c[1:], amp=-36.0, bg=(0.0, 0.0)) if len(c) > 1 else 0)
+            for c in centres
+        ]
+    )
+    prof = prof + rng.normal(0.0, NOISE_GRAY, prof.shape)
+    tests = L.segment_merge_tests(
+        OFFSETS_PX, prof, np.full(16, NOISE_GRAY), WIDTH_PX, SAMPLES_PER_PX, **PIPELINE
+    )
+    below = C.close_line_offsets(tests, +1)
+    assert np.flatnonzero(np.isfinite(below)).tolist() == [5, 6, 7, 8]
+    assert np.allclose(below[5:9], 2.5, atol=0.5)
+    assert not np.isfinite(C.close_line_offsets(tests, -1)).any()
+
+
+def test_close_line_offsets_need_enough_segments(monkeypatch):
+    rng = np.random.default_rng(4)
+    centres = [[0.0]] * 16
+    for i in (5, 6):
+        centres[i] = [0.0, 2.5]
+    prof = np.stack(
+        [
+            profile(c[:1], amp=-60.0)
+            + (profile(c[1:], amp=-36.0, bg=(0.0, 0.0)) if len(c) > 1 else 0)
+            for c in centres
+        ]
+    )
+    prof = prof + rng.normal(0.0, NOISE_GRAY, prof.shape)
+    tests = L.segment_merge_tests(
+        OFFSETS_PX, prof, np.full(16, NOISE_GRAY), WIDTH_PX, SAMPLES_PER_PX, **PIPELINE
+    )
+    assert not np.isfinite(C.close_line_offsets(tests, +1)).any()
+    monkeypatch.setattr(C, "CLOSE_MIN_SEGMENTS", 2)
+    assert np.flatnonzero(np.isfinite(C.close_line_offsets(tests, +1))).tolist() == [5, 6]

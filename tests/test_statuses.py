@@ -29,6 +29,7 @@ CAMERA = {"fx": 1000.0, "fy": 1000.0, "cx": 599.5, "cy": 399.5, "width": W, "hei
 ENDS = np.array([[150.0, 300.0], [1050.0, 320.0]])
 RANGES = np.array([30.0, 30.5])
 RATIO = 0.04  # sag / span
+CLOSE_SAG = 1.06  # the "close" scene's neighbour: its sag / the clicked wire's
 
 
 def record(**kw) -> dict:
@@ -143,6 +144,14 @@ def scene(name: str) -> tuple[np.ndarray, dict]:
         # (end chi-square 15 > MAX_END_CHI2).
         ends = ENDS + np.array([[0.0, 2.75], [0.0, 2.75]])
         return draw([wire_curve(RATIO, ends)]), record(click_sigma_px=1.0)
+    if name == "close":
+        # A weaker conductor through the same attachment points (within the
+        # click noise) with 6 % more sag: 2.7 px from the clicked wire at
+        # mid-span, 2.7 line-spread stds, one ridge on the station map, so no
+        # hypothesis follows it; the two-line fits resolve it beside the
+        # curve, and fitted as a curve it passes the clicks as well.
+        ends2 = ENDS + np.array([[0.0, 0.5], [0.0, 0.5]])
+        return draw([c, wire_curve(RATIO * CLOSE_SAG, ends2)], contrast=[60.0, 36.0]), record()
     if name == "merged":
         # Two conductors 3 line-spread widths apart (LSF 1 px) with the clicks
         # between them: the ridge map shows one ridge, and the curve through
@@ -190,6 +199,7 @@ CASES = [
     ("end_off", R.AMBIGUOUS, "end_slid", ("MAX_END_SLIDE_SIGMAS", 99.0)),
     ("ends_off", R.AMBIGUOUS, "end_slid", ("MAX_END_CHI2", np.inf)),
     ("merged", R.AMBIGUOUS, "merged_neighbour", ("MERGE_MIN_SEGMENTS", 99)),
+    ("close", R.AMBIGUOUS, "close_neighbour", ("CLOSE_MIN_SEGMENTS", 99)),
     ("striped", R.NO_EVIDENCE, "clutter", ("CLUTTER_MAX_RATE", 2.0)),
     ("band", R.NO_EVIDENCE, "too_wide", ("MAX_LINE_WIDTH_M", np.inf)),
 ]
@@ -258,6 +268,21 @@ def test_merged_neighbour_says_where_and_how_far_apart(monkeypatch):
     seps = m.fit.choice.detail["merged_separations_px"]
     assert 2.5 <= min(seps) <= max(seps) <= 3.5, seps
     assert "x " in m.message.split("blur scale at")[1]
+
+
+def test_close_neighbour_is_fitted_and_named():
+    img, rec = scene("close")
+    m = measure(img, rec=rec)
+    (rival,) = m.diagnostics["close_rivals"]
+    win = m.fit.hypotheses[m.fit.choice.index]
+    # The curve is on the clicked wire; the rival is the drawn neighbour,
+    # on the side it was drawn (larger sag: below, +y), sag within 2 %.
+    assert C.curves_apart_px(win.curve_px, wire_curve()) < 0.5
+    assert rival["sag_m"] / win.sag_m == pytest.approx(CLOSE_SAG, rel=0.02)
+    assert rival["side"] == int(np.sign(normals(wire_curve())[2000, 1]))
+    assert rival["log_odds"] < C.CLICK_MARGIN
+    assert f"{rival['sag_m']:.3f} m" in m.message and "px beside the fitted curve" in m.message
+    assert 0.3 < m.diagnostics["confidence"] < 0.8
 
 
 def test_rival_conductors_keep_both_candidate_sags():
