@@ -64,6 +64,7 @@ import broad_set as bs  # noqa: E402
 from _common import RESULTS, map_scenes, scalars, write_results  # noqa: E402
 
 from sagjax import measure, synth  # noqa: E402
+from sagjax._conductor import MERGE_DELTA_CHI2, MERGE_MIN_SHARE, curves_apart_px  # noqa: E402
 from sagjax._uncertainty import WIRE_BIAS_ROW  # noqa: E402
 from sagjax.synth import family2 as f2  # noqa: E402
 
@@ -226,6 +227,42 @@ def scene_summary(spec, scene) -> dict:
     }
 
 
+def crowding(m) -> dict:
+    """What the photo shows of other conductors near the fitted curve, per
+    trial, for choosing a scene-adaptive systematic term offline (issue 11):
+    the nearest other hypothesis (RMS px apart, and in line-spread stds),
+    the per-segment offset of a second line the two-line fit resolves
+    (delta chi-square and share as rule 4's merge test; None elsewhere), and
+    the unresolved neighbours of rule 4 (`close_rivals`)."""
+    fit = m.fit
+    if fit is None or not getattr(fit, "hypotheses", None):
+        return {}
+    win = fit.hypotheses[fit.choice.index]
+    w = max(float(win.stations.lsf_std_px), 1e-6)
+    apart = [
+        curves_apart_px(win.curve_px, h.curve_px)
+        for j, h in enumerate(fit.hypotheses)
+        if j != fit.choice.index
+    ]
+    second = []
+    for t in (fit.surroundings or {}).get("merge_tests", []):
+        if t is None or t.delta_chi2 < MERGE_DELTA_CHI2 or t.minor_share < MERGE_MIN_SHARE:
+            second.append(None)
+            continue
+        c = np.asarray(t.two.centres_px, float)
+        second.append(float(c[np.argmax(np.abs(c))]))
+    rivals = m.diagnostics.get("close_rivals") or []
+    return {
+        "nearest_hypothesis_px": min(apart) if apart else None,
+        "nearest_hypothesis_widths": min(apart) / w if apart else None,
+        "second_line_offset_px": second,
+        "close_rival_log_odds": [r["log_odds"] for r in rivals],
+        "close_rival_min_offset_px": min(
+            (abs(o) for r in rivals for o in r["offsets_px"]), default=None
+        ),
+    }
+
+
 def run_trial(
     i: int, spec, seed: int, use_mcmc: bool, mcmc_options: dict | None, family: int = 1
 ) -> dict:
@@ -270,6 +307,7 @@ def run_trial(
         if m.fit is not None and hasattr(m.fit, "surroundings")
         else None,
         "diagnostics": scalars(m.diagnostics),
+        **crowding(m),
         # How far the fitted curve is from the true wire (ok on a wrong curve:
         # > 1 px RMS, as in benchmarks/families.py), and the scene's blur.
         "curve_rms_px": bs.curve_rms(m.curve_px, np.asarray(scene.truth["centreline_px"], float))[
