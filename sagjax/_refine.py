@@ -988,6 +988,19 @@ class _Problem:
         curve = span_curve(self.model, self.camera, self.with_ends(ends_px), k, curve_samples(n))
         return np.asarray(curve)[:n]
 
+    def sag_m(self, k, ends_px) -> float:
+        """The sag (m) of the curve with parameter k through `ends_px`."""
+        summary = span_summary(
+            self.model,
+            self.camera,
+            _aot.to_device(np.asarray(ends_px, np.float64)),
+            self.span.ranges_m,
+            k,
+            self.span.roll_deg,
+            self.span.pitch_deg,
+        )
+        return float(summary["sag_m"])
+
     def bfgs(self, maps: Maps, k_seed, ends_seed, n_pts: int, sigma_map_px: float) -> RefineOut:
         out = refine(
             self.model,
@@ -1194,17 +1207,6 @@ def _hypothesis(p: _Problem, fine: Maps, k, ends_px, source: str) -> Hypothesis:
     k, ends, curve, stations, info = _polish_on_wire(p, fine, k, ends_px, DEFAULT_WIDTH_PX)
     offset = (ends - np.asarray(p.span.ends_px)) / p.click_sigma_px
     shift = np.linalg.norm(offset, axis=1)
-    sag = float(
-        span_summary(
-            p.model,
-            p.camera,
-            _aot.to_device(ends),
-            p.span.ranges_m,
-            k,
-            p.span.roll_deg,
-            p.span.pitch_deg,
-        )["sag_m"]
-    )
     return Hypothesis(
         k=k,
         ends_px=ends,
@@ -1216,7 +1218,7 @@ def _hypothesis(p: _Problem, fine: Maps, k, ends_px, source: str) -> Hypothesis:
         end_bound_sigmas=np.max(np.abs(offset), axis=1),
         end_across_sigmas=across_curve(offset, curve),
         source=source,
-        sag_m=sag,
+        sag_m=p.sag_m(k, ends),
     )
 
 
@@ -1314,21 +1316,12 @@ def close_line_rivals(p: _Problem, win: Hypothesis, tests) -> list[dict]:
         curve = p.curve(k, ends)
         across = across_curve((ends - clicked) / p.click_sigma_px, curve)
         chi2 = float(np.sum(across**2))
-        sag = span_summary(
-            p.model,
-            p.camera,
-            _aot.to_device(ends),
-            p.span.ranges_m,
-            k,
-            p.span.roll_deg,
-            p.span.pitch_deg,
-        )["sag_m"]
         out.append(
             {
                 "side": side,
                 "segments": np.flatnonzero(np.isfinite(off)).tolist(),
                 "offsets_px": off[np.isfinite(off)].tolist(),
-                "sag_m": float(sag),
+                "sag_m": p.sag_m(k, ends),
                 "k": k,
                 "ends_px": ends.tolist(),
                 "end_across_sigmas": across.tolist(),

@@ -187,26 +187,30 @@ def test_centre_offsets_skip_unused_other_sign_and_far_lines():
     assert np.isnan(L.systematic_offset_px(np.full(3, np.nan), np.full(3, np.nan)))
 
 
+def _with_neighbour(segments, seed, blend=()):
+    """Merge tests of 16 segment profiles: a wire on the curve (contrast 60),
+    with a weaker one (36) 2.5 widths below it (+u) in `segments`, and the
+    curve between two lines 3 widths apart in `blend`."""
+    rng = np.random.default_rng(seed)
+    prof = []
+    for i in range(16):
+        if i in blend:
+            p = profile([-1.5], amp=-60.0) + profile([1.5], amp=-36.0, bg=(0.0, 0.0))
+        elif i in segments:
+            p = profile([0.0], amp=-60.0) + profile([2.5], amp=-36.0, bg=(0.0, 0.0))
+        else:
+            p = profile([0.0], amp=-60.0)
+        prof.append(p + rng.normal(0.0, NOISE_GRAY, len(OFFSETS_PX)))
+    return L.segment_merge_tests(
+        OFFSETS_PX, np.stack(prof), np.full(16, NOISE_GRAY), WIDTH_PX, SAMPLES_PER_PX, **PIPELINE
+    )
+
+
 def test_close_line_offsets_find_the_neighbour_beside_the_curve_on_its_side():
-    # The curve on a wire, a weaker neighbour 2.5 widths below it (+u) in 4
-    # segments, a blend (curve between two lines) in one, a lone wire in the
-    # rest: only the 4 segments name an offset, on the +1 side, near 2.5 px.
-    rng = np.random.default_rng(3)
-    centres = [[0.0]] * 16
-    for i in (5, 6, 7, 8):
-        centres[i] = [0.0, 2.5]
-    centres[10] = [-1.5, 1.5]
-    prof = np.stack(
-        [
-            profile(c[:1], amp=-60.0)
-            + (profile(c[1:], amp=-36.0, bg=(0.0, 0.0)) if len(c) > 1 else 0)
-            for c in centres
-        ]
-    )
-    prof = prof + rng.normal(0.0, NOISE_GRAY, prof.shape)
-    tests = L.segment_merge_tests(
-        OFFSETS_PX, prof, np.full(16, NOISE_GRAY), WIDTH_PX, SAMPLES_PER_PX, **PIPELINE
-    )
+    # The neighbour in 4 segments, a blend (curve between two lines) in one,
+    # a lone wire in the rest: only the 4 segments name an offset, on the +1
+    # side, near 2.5 px.
+    tests = _with_neighbour((5, 6, 7, 8), seed=3, blend=(10,))
     below = C.close_line_offsets(tests, +1)
     assert np.flatnonzero(np.isfinite(below)).tolist() == [5, 6, 7, 8]
     assert np.allclose(below[5:9], 2.5, atol=0.5)
@@ -214,21 +218,7 @@ def test_close_line_offsets_find_the_neighbour_beside_the_curve_on_its_side():
 
 
 def test_close_line_offsets_need_enough_segments(monkeypatch):
-    rng = np.random.default_rng(4)
-    centres = [[0.0]] * 16
-    for i in (5, 6):
-        centres[i] = [0.0, 2.5]
-    prof = np.stack(
-        [
-            profile(c[:1], amp=-60.0)
-            + (profile(c[1:], amp=-36.0, bg=(0.0, 0.0)) if len(c) > 1 else 0)
-            for c in centres
-        ]
-    )
-    prof = prof + rng.normal(0.0, NOISE_GRAY, prof.shape)
-    tests = L.segment_merge_tests(
-        OFFSETS_PX, prof, np.full(16, NOISE_GRAY), WIDTH_PX, SAMPLES_PER_PX, **PIPELINE
-    )
+    tests = _with_neighbour((5, 6), seed=4)
     assert not np.isfinite(C.close_line_offsets(tests, +1)).any()
     monkeypatch.setattr(C, "CLOSE_MIN_SEGMENTS", 2)
     assert np.flatnonzero(np.isfinite(C.close_line_offsets(tests, +1))).tolist() == [5, 6]
