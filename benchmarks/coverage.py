@@ -64,7 +64,7 @@ import broad_set as bs  # noqa: E402
 from _common import RESULTS, map_scenes, scalars, write_results  # noqa: E402
 
 from sagjax import measure, synth  # noqa: E402
-from sagjax._conductor import MERGE_DELTA_CHI2, MERGE_MIN_SHARE, curves_apart_px  # noqa: E402
+from sagjax._conductor import curves_apart_px, two_lines_resolved  # noqa: E402
 from sagjax._uncertainty import WIRE_BIAS_ROW  # noqa: E402
 from sagjax.synth import family2 as f2  # noqa: E402
 
@@ -232,7 +232,7 @@ def crowding(m) -> dict:
     trial, for choosing a scene-adaptive systematic term offline (issue 11):
     the nearest other hypothesis (RMS px apart, and in line-spread stds),
     the per-segment offset of a second line the two-line fit resolves
-    (delta chi-square and share as rule 4's merge test; None elsewhere), and
+    (`_conductor.two_lines_resolved`; None elsewhere), and
     the unresolved neighbours of rule 4 (`close_rivals`)."""
     fit = m.fit
     if fit is None or not getattr(fit, "hypotheses", None):
@@ -246,7 +246,7 @@ def crowding(m) -> dict:
     ]
     second = []
     for t in (fit.surroundings or {}).get("merge_tests", []):
-        if t is None or t.delta_chi2 < MERGE_DELTA_CHI2 or t.minor_share < MERGE_MIN_SHARE:
+        if not two_lines_resolved(t):
             second.append(None)
             continue
         c = np.asarray(t.two.centres_px, float)

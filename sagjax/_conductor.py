@@ -413,6 +413,13 @@ def choose(hyps: list[Hypothesis]) -> Choice:
     return Choice(best, status, reason, confidence, rivals, detail)
 
 
+def two_lines_resolved(t) -> bool:
+    """A segment's two-line fit (`_lineprofile.MergeTest`, None: no test)
+    resolves a second line: the chi-square drop and the weaker line's share
+    of rule 4's merge test."""
+    return t is not None and t.delta_chi2 >= MERGE_DELTA_CHI2 and t.minor_share >= MERGE_MIN_SHARE
+
+
 def merged_segments(tests) -> np.ndarray:
     """Bool per segment: its profile shows two conductors merged at the blur
     scale, with the curve on the merged ridge's centre and on neither wire
@@ -420,7 +427,7 @@ def merged_segments(tests) -> np.ndarray:
     segment without one)."""
 
     def merged(t) -> bool:
-        if t is None or t.delta_chi2 < MERGE_DELTA_CHI2 or t.minor_share < MERGE_MIN_SHARE:
+        if not two_lines_resolved(t):
             return False
         c1, c2 = t.two.centres_px
         return bool(
@@ -439,12 +446,11 @@ def close_line_offsets(tests, side: int) -> np.ndarray:
     second line that the two-line fit resolves on `side` (+1 or -1) of the
     curve while the curve sits on the other line; NaN elsewhere (`tests`
     from `_lineprofile.segment_merge_tests`, None for a segment without
-    one). Thresholds as rule 4's merge test: delta chi-square and the weaker
-    line's share. All NaN where fewer than `CLOSE_MIN_SEGMENTS` segments
-    show it."""
+    one; resolved as `two_lines_resolved` says). All NaN where fewer than
+    `CLOSE_MIN_SEGMENTS` segments show it."""
     off = np.full(len(tests), np.nan)
     for i, t in enumerate(tests):
-        if t is None or t.delta_chi2 < MERGE_DELTA_CHI2 or t.minor_share < MERGE_MIN_SHARE:
+        if not two_lines_resolved(t):
             continue
         c = np.asarray(t.two.centres_px, np.float64)
         near = int(np.argmin(np.abs(c)))

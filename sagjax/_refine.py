@@ -1001,6 +1001,25 @@ class _Problem:
         )
         return float(summary["sag_m"])
 
+    def polish_points(self, k, ends_px, t_wire, wire_px, normals, weights, wire_sigma_px: float):
+        """`polish` from (k, ends) on padded wire points (`padded_points`),
+        with the click prior. k goes in as a strong float64 and the sigma as
+        a Python float whatever the caller holds, so that every caller shares
+        one compiled signature. Returns (k, ends, residuals, steps, code)."""
+        return polish(
+            self.model,
+            self.camera,
+            self.with_ends(ends_px),
+            _aot.to_device(np.float64(k)),
+            self.span.ends_px,
+            self.sigma,
+            _aot.to_device(t_wire),
+            _aot.to_device(wire_px),
+            _aot.to_device(normals),
+            _aot.to_device(weights),
+            _aot.to_device(float(wire_sigma_px)),
+        )
+
     def bfgs(self, maps: Maps, k_seed, ends_seed, n_pts: int, sigma_map_px: float) -> RefineOut:
         out = refine(
             self.model,
@@ -1123,23 +1142,11 @@ def _polish_on_wire(p: _Problem, fine: Maps, k, ends_px, width_px: float):
         return float(k), np.asarray(ends_px), curve, stations, info
     tw, wp, nr, w = wire_points(stations)
     sig = max(float(stations.residual_rms_px), 0.05)
-    # Strong float64 k: the second pass feeds polish's own output back, so
-    # both passes then share one signature (one computation, not two).
-    k_p, e_p = _aot.to_device(np.float64(k)), _aot.to_device(np.asarray(ends_px))
+    # The second pass starts from the first one's output (`polish_points`
+    # gives both passes one signature: one computation, not two).
+    k_p, e_p = k, np.asarray(ends_px)
     for _ in range(2):
-        k_p, e_p, r, steps, res = polish(
-            p.model,
-            p.camera,
-            p.with_ends(e_p),
-            k_p,
-            p.span.ends_px,
-            p.sigma,
-            _aot.to_device(tw),
-            _aot.to_device(wp),
-            _aot.to_device(nr),
-            _aot.to_device(w),
-            _aot.to_device(sig),
-        )
+        k_p, e_p, r, steps, res = p.polish_points(k_p, e_p, tw, wp, nr, w, sig)
         rw = np.asarray(r)[: len(w)] * sig
         used = w > 0
         mad = 1.4826 * np.median(np.abs(rw[used])) + 1e-3
@@ -1297,19 +1304,7 @@ def close_line_rivals(p: _Problem, win: Hypothesis, tests) -> list[dict]:
         idx = np.flatnonzero(np.isfinite(off[seg]))
         pts = st.points_px[idx] + off[seg[idx], None] * st.normals[idx]
         tw, wp, nr, w = padded_points(st.t_curve[idx], pts, st.normals[idx])
-        k, ends, _, _, _ = polish(
-            p.model,
-            p.camera,
-            p.with_ends(win.ends_px),
-            _aot.to_device(np.float64(win.k)),
-            p.span.ends_px,
-            p.sigma,
-            _aot.to_device(tw),
-            _aot.to_device(wp),
-            _aot.to_device(nr),
-            _aot.to_device(w),
-            _aot.to_device(np.float64(sig)),
-        )
+        k, ends, _, _, _ = p.polish_points(win.k, win.ends_px, tw, wp, nr, w, sig)
         k, ends = float(k), np.asarray(ends)
         if not (np.isfinite(k) and np.all(np.isfinite(ends)) and k >= 0):
             continue
