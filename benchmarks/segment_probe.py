@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 from functools import partial
 
+import broad_set as bs
 import cv2
 import families as F
 import numpy as np
@@ -59,13 +60,6 @@ def ridge_maps(gray: np.ndarray, curve_px: np.ndarray, sigmas_px) -> dict[float,
     }
 
 
-def distance_to(curve_px: np.ndarray, pts_px: np.ndarray) -> np.ndarray:
-    """Distance (px) from each point to the nearest vertex of a dense curve."""
-    c = np.asarray(curve_px, float)
-    d2 = ((pts_px[:, None, :] - c[None, :, :]) ** 2).sum(axis=2)
-    return np.sqrt(d2.min(axis=1))
-
-
 def probe(family: int, seed: int, i: int, sigmas_px) -> str:
     spec = F.specs_of(family, i + 1, seed)[i]
     scene = F.render_of(family, spec, F.RENDER_SEED_STRIDE * seed + i)
@@ -92,8 +86,8 @@ def probe(family: int, seed: int, i: int, sigmas_px) -> str:
         )
     ok = np.isfinite(st.offsets_px)
     pts = st.points_px[ok] + st.offsets_px[ok, None] * st.normals[ok]
-    to_truth = distance_to(truth, pts) if len(pts) else np.array([])
-    curve_rms = float(np.sqrt(np.mean(distance_to(truth, m.fit.curve_px[::4]) ** 2)))
+    to_truth = bs.polyline_distance_px(pts, truth)
+    curve_rms = bs.curve_rms(m.fit.curve_px, truth)["rms_px"]  # families.py's "right" measure
     lines.append(
         f"  wire points: {ok.sum()} of {len(ok)}; about the curve RMS {st.residual_rms_px:.2f} / "
         f"robust {robust_rms(st.offsets_px):.2f} px; about the truth robust "
