@@ -231,6 +231,7 @@ class Hypothesis:
             "support_fraction": st.support_fraction,
             "beside_segments": int(np.sum(st.segments == -1)),
             "wire_residual_rms_px": st.residual_rms_px,
+            "wire_detected_rms_px": st.detected_rms_px,
             "wire_excess_scatter_px": st.excess_scatter_px,
             "lsf_std_px": st.lsf_std_px,
             "profile_asymmetry": self.profile_asymmetry,
@@ -325,7 +326,7 @@ def own_checks(h: Hypothesis) -> tuple[str, str, dict]:
         detail["beside_offsets_px"] = st.segment_offset_px[beside].tolist()
         return R.AMBIGUOUS, "beside", detail
     w = st.lsf_std_px
-    if np.isfinite(st.residual_rms_px) and st.residual_rms_px > MAX_SCATTER_WIDTHS * w:
+    if np.isfinite(st.detected_rms_px) and st.detected_rms_px > MAX_SCATTER_WIDTHS * w:
         detail["scatter_limit_px"] = MAX_SCATTER_WIDTHS * w
         return R.AMBIGUOUS, "scatter", detail
     pinned = h.end_shift_sigmas if h.end_bound_sigmas is None else h.end_bound_sigmas

@@ -296,6 +296,7 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
             "end_shift_px": moved,
             "support_fraction": st.support_fraction,
             "wire_residual_rms_px": st.residual_rms_px,
+            "wire_detected_rms_px": st.detected_rms_px,
             "wire_excess_scatter_px": st.excess_scatter_px,
             "peak_snr_median": st.peak_snr_median,
             "rival_share": fit.rival_share,
@@ -404,7 +405,7 @@ def _choice_message(fit, rec, model) -> str:
         )
     if ch.reason == "scatter":
         return (
-            f"the wire points scatter by {st.residual_rms_px:.2f} px about the fitted curve "
+            f"the wire points scatter by {st.detected_rms_px:.2f} px about the fitted curve "
             f"(> {d.get('scatter_limit_px', float('nan')):.2f} px, {C.MAX_SCATTER_WIDTHS} of the "
             f"wire's line-spread std {st.lsf_std_px:.2f} px): a conductor running close beside this one, "
             "or a wire too faint to locate. Check the overlay picture; a closer or more frontal "

@@ -510,6 +510,9 @@ class StationReport:
     supported: np.ndarray  # bool per station
     support_fraction: float  # share of segments with the curve on a ridge
     residual_rms_px: float  # RMS offset of supported stations
+    # ... of those whose peak beats `station_threshold` (the scatter check's; NaN: none)
+    detected_rms_px: float
+    detected: np.ndarray  # bool per station: supported and its peak beats `station_threshold`
     excess_scatter_px: float  # its part beyond the stations' noise (`excess_scatter`; diagnostic)
     peak_snr_median: float
     points_px: np.ndarray
@@ -532,6 +535,12 @@ class StationReport:
 # classic 3-point estimate, unbiased to a few hundredths of a px for a
 # ridge of the map's width (std >= 1 px).
 SUBPIXEL_SPAN_PX = 1.0
+# The scatter check's wire points (`StationReport.detected_rms_px`): a
+# station whose ridge peak near the curve (a window 4 px wide) beats this
+# share of the maxima of windows as wide far from the curve
+# (`station_threshold`): 0.9, a 10 % false-alarm rate per station on the
+# background alone. Stated, not tuned.
+STATION_NULL_QUANTILE = 0.9
 
 
 def subpixel_peak(prof: np.ndarray, j: np.ndarray, span_samples: float) -> np.ndarray:
@@ -615,6 +624,26 @@ def excess_scatter(offsets_px: np.ndarray) -> float:
     return float(np.sqrt(max(np.mean(v**2) - 0.5 * np.mean(d**2), 0.0)))
 
 
+def station_threshold(offs: np.ndarray, prof: np.ndarray) -> float:
+    """The ridge value a station's peak near the curve (|offset| <= 2 px)
+    must exceed to count in the scatter check: the `STATION_NULL_QUANTILE`
+    quantile, over the stations, of the maximum in a window as wide far from
+    the curve (offsets 4-8 px), on the side where it is lower (a neighbour
+    wire runs along one side, not both).
+
+    The null of a window's maximum, not of single samples, because the peak
+    is a maximum over its window too. Not the wire points' own test (a
+    robust sigma of the far samples): on a smooth sky the edge-penalised map
+    clips most of them to exactly 0, that sigma is ~0 and any positive peak
+    passes, so on a faint wire the points include noise peaks spread over
+    the +-1.5 px a point may lie off the curve, and their RMS reads as a
+    misfit. That test stays for the points themselves (polish, line-spread
+    width, budget): with this one there, the measured width moved and a
+    blend's merge test no longer fired (family 1 seed 0, #97)."""
+    side = [prof[:, (offs >= 4.0) & (offs <= 8.0)], prof[:, (offs <= -4.0) & (offs >= -8.0)]]
+    return float(min(np.quantile(np.max(v, axis=1), STATION_NULL_QUANTILE) for v in side))
+
+
 def analyse_stations(
     maps: Maps,
     curve_px: np.ndarray,
@@ -655,6 +684,8 @@ def analyse_stations(
     supported = (snr >= snr_min) & inner & (np.abs(off) <= 1.5)
     off = np.where(supported, off, np.nan)
     rms = float(np.sqrt(np.nanmean(off**2))) if supported.any() else float("nan")
+    detected = supported & (peak > station_threshold(offs, prof))
+    detected_rms = float(np.sqrt(np.mean(off[detected] ** 2))) if detected.any() else float("nan")
     seg_pts, seg_normals, seg_tf = segment_stations(curve_px)
     _, seg_prof = profiles_at(maps, seg_pts, seg_normals, N_PROFILE_OFFSETS)
     state, seg_off = _segments(offs, seg_prof, seg_tf, SEGMENT_SNR_MIN, width_px)
@@ -663,6 +694,8 @@ def analyse_stations(
         supported=supported,
         support_fraction=float(np.mean(state == SEG_ON)),
         residual_rms_px=rms,
+        detected_rms_px=detected_rms,
+        detected=detected,
         excess_scatter_px=excess_scatter(off),
         peak_snr_median=float(np.median(snr)),
         points_px=pts,

@@ -246,3 +246,46 @@ def test_excess_scatter_removes_station_noise_and_keeps_smooth_deviations():
     gaps[::3] = np.nan  # stations without a wire point are skipped, not bridged
     assert RF.excess_scatter(gaps) == pytest.approx(0.8 / np.sqrt(2), abs=0.1)
     assert np.isnan(RF.excess_scatter(np.array([0.1, np.nan, 0.2])))
+
+
+def _jpeg_sky_with_line(contrast: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A JPEG'd 400 x 300 sky (noise std 2 gray) with a dark line of std 1 px
+    and `contrast` gray levels along a straight curve; returns (gray, curve)."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:300, 0:400]
+    line_y = 140.0 + (xx - 20.0) * 30.0 / 360.0
+    g = 128.0 + rng.normal(0.0, 2.0, yy.shape) - contrast * np.exp(-0.5 * (yy - line_y) ** 2)
+    g = np.clip(np.round(g), 0, 255).astype(np.uint8)
+    g = cv2.imdecode(cv2.imencode(".jpg", g, [cv2.IMWRITE_JPEG_QUALITY, 80])[1], 0)
+    curve = np.stack([np.linspace(20, 380, 400), np.linspace(140, 170, 400)], axis=1)
+    return g.astype(np.float32), curve
+
+
+def test_scatter_points_need_a_peak_above_the_backgrounds_own_peaks():
+    """The edge-penalised station map clips ~40 % of a JPEG'd sky's samples
+    to exactly 0, so the wire points' null (a robust sigma of the far
+    samples, ~0) calls nearly any positive peak a wire point: on noise
+    alone ~40 % of the stations, scattered ~1 px. The scatter check's points
+    must beat the maxima of windows far from the curve
+    (`_refine.station_threshold`, 10 % false alarms by construction): on
+    noise they stay rare, and a visible line still gives one at nearly
+    every station, on the line."""
+    from sagjax import _evidence as ev
+
+    def stations(gray, curve):
+        with jax.enable_x64(True):
+            station = RF.dense_maps(ev.ridge_response(gray, RF.STATION_SIGMA_PX), 1.0)
+            loc = RF.dense_maps(ev.ridge_response(gray, RF.STATION_SIGMA_PX, 0.0), 1.0)
+            return RF.analyse_stations(station, curve, loc=loc)
+
+    for seed in range(3):
+        gray, curve = _jpeg_sky_with_line(0.0, seed)
+        noise = stations(gray, curve)
+        assert noise.supported.mean() > 0.3  # the wire points' own null
+        assert noise.detected.mean() < 0.15
+        gray, curve = _jpeg_sky_with_line(10.0, seed)
+        seen = stations(gray, curve)
+        assert seen.detected.mean() > 0.8
+        assert seen.detected_rms_px < 0.3

@@ -332,9 +332,10 @@ def test_the_right_one_of_three_conductors_by_the_clicks():
 class _Stations:
     """The StationReport fields `_conductor.choose` reads, made by hand."""
 
-    def __init__(self, support, rms=0.3, beside=0):
+    def __init__(self, support, rms=0.3, beside=0, detected_rms=None):
         self.support_fraction = support
         self.residual_rms_px = rms
+        self.detected_rms_px = rms if detected_rms is None else detected_rms
         self.lsf_std_px = 1.0
         self.segments = np.array(
             [1] * int(16 * support) + [-1] * beside + [0] * (16 - int(16 * support) - beside)
@@ -384,6 +385,17 @@ def test_choose_on_hand_made_hypotheses():
     loose_far = hyp(1.0, [0.6, 0.6], rms=0.6)
     ch = C.choose([tight, loose_far])
     assert ch.status == R.OK and ch.index == 0
+
+
+def test_scatter_check_reads_only_the_points_above_the_background():
+    """Noise peaks that pass as wire points on a faint wire (`_refine.
+    station_threshold`) spread the points without the curve being off: the
+    scatter check reads the RMS of the points whose peak beats the
+    background's own (limit 0.5 line-spread widths, 0.5 px here)."""
+    faint = _hyp(1.0, [0.1, 0.1], rms=0.8, detected_rms=0.3)
+    assert C.own_checks(faint)[:2] == (R.OK, "")
+    blend = _hyp(1.0, [0.1, 0.1], rms=0.3, detected_rms=0.8)
+    assert C.own_checks(blend)[:2] == (R.AMBIGUOUS, "scatter")
 
 
 def test_an_end_sliding_along_its_wire_does_not_make_a_neighbour_win():
