@@ -932,7 +932,9 @@ def main(argv=None) -> int:
         + (f" --max-scenes {args.max_scenes}" if args.max_scenes else "")
         + (" --family 2" if args.family == 2 else "")
         + (f" --image-px {TARGET_PX}" if TARGET_PX != 2000 else "")
-        + (" --no-mcmc" if args.no_mcmc else ""),
+        + (" --no-mcmc" if args.no_mcmc else "")
+        # Without it a rerun resumes the default checkpoint of these settings.
+        + (f" --checkpoint {args.checkpoint}" if args.checkpoint else ""),
     }
     rows = load_trials(ckpt)
     if args.report:
