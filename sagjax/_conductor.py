@@ -23,7 +23,8 @@ clicked ends can. The rule, in order:
 3. **The winner's own checks**, in units of the wire's line-spread std
    measured in the photo (blur, wire width and defocus together) rather than
    absolute pixels: at most one isolated segment where the curve runs beside
-   a ridge instead of on it, wire-point scatter below `MAX_SCATTER_WIDTHS`,
+   a ridge instead of on it, scatter of the wire points that stand above
+   the background's own peaks below `MAX_SCATTER_WIDTHS`,
    and no end that had to slide more than
    `MAX_END_SLIDE_SIGMAS` click sigmas, nor both ends together beyond
    `MAX_END_CHI2` (a slide that far is onto another conductor or off the
@@ -91,16 +92,26 @@ CLICK_MARGIN = 2.0
 # at the blur scale. On family 1 seed 0 the two ok answers 1.04-1.06 px off
 # (neighbours ~2 px away) had 0.007 and 0.023, right answers up to 0.27: the
 # merges there are symmetric, so it separates nothing; it stays a diagnostic.
-MAX_SCATTER_WIDTHS = 0.5  # wire-point RMS about the curve / ridge width
+# Wire-point RMS about the curve / ridge width; the points whose peak beats
+# the background's own (`_refine.station_threshold`, `StationReport.
+# detected_rms_px`): noise peaks that pass as wire points on a faint wire
+# spread the points without the curve being off (session 11, benchmarks/
+# results/experiments/station_null.md).
+MAX_SCATTER_WIDTHS = 0.5
 # Not the check: the scatter beyond the points' own noise
 # (`StationReport.excess_scatter_px`, a diagnostic). Chosen on family 1 seed 0
 # it gained 7 right answers of 120 and no wrong one, but on fresh seed 7 it let
 # through two blends with a neighbour ~2 px away (-0.5 % and -1.2 % sag): a
 # curve between two merged wires has points that switch between them from one
 # station to the next, which reads as noise.
-MAX_BESIDE_SEGMENTS = (
-    1  # an isolated one is clutter where the wire is hidden; a run is a wrong curve
-)
+# Beside segments a winner may have in all: one is clutter where the wire is
+# hidden. Two are too many even when isolated (not one run): in eight
+# committed 120-scene sets (benchmarks/results/families_*: family 1 seeds 0,
+# 3, 7, 11, 12, family 2 seeds 13-15, estimators of several sessions), the
+# `beside` refusals with isolated segments only were 24 right curves and 6
+# wrong ones (1.1-117 px off), so counting runs instead would let those 6 on
+# to the later checks.
+MAX_BESIDE_SEGMENTS = 1
 # The refinement bounds each end to 3 click sigmas (`_refine.END_BOUND_SIGMAS`):
 # an end pinned at that bound wanted to go further.
 MAX_END_SLIDE_SIGMAS = 2.9
