@@ -337,8 +337,12 @@ def own_checks(h: Hypothesis) -> tuple[str, str, dict]:
         detail["beside_offsets_px"] = st.segment_offset_px[beside].tolist()
         return R.AMBIGUOUS, "beside", detail
     w = st.lsf_std_px
-    if np.isfinite(st.detected_rms_px) and st.detected_rms_px > MAX_SCATTER_WIDTHS * w:
+    # No point above the background's own peaks (none expected: 10 % of
+    # noise peaks pass): then all the wire points, as before, not none.
+    scatter = st.detected_rms_px if np.isfinite(st.detected_rms_px) else st.residual_rms_px
+    if np.isfinite(scatter) and scatter > MAX_SCATTER_WIDTHS * w:
         detail["scatter_limit_px"] = MAX_SCATTER_WIDTHS * w
+        detail["scatter_px"] = float(scatter)
         return R.AMBIGUOUS, "scatter", detail
     pinned = h.end_shift_sigmas if h.end_bound_sigmas is None else h.end_bound_sigmas
     slid = np.flatnonzero(pinned > MAX_END_SLIDE_SIGMAS)

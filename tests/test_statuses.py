@@ -396,6 +396,9 @@ def test_scatter_check_reads_only_the_points_above_the_background():
     assert C.own_checks(faint)[:2] == (R.OK, "")
     blend = _hyp(1.0, [0.1, 0.1], rms=0.3, detected_rms=0.8)
     assert C.own_checks(blend)[:2] == (R.AMBIGUOUS, "scatter")
+    # No point above the background: all the points are read, not none.
+    unseen = _hyp(1.0, [0.1, 0.1], rms=0.8, detected_rms=float("nan"))
+    assert C.own_checks(unseen)[:2] == (R.AMBIGUOUS, "scatter")
 
 
 def test_an_end_sliding_along_its_wire_does_not_make_a_neighbour_win():
