@@ -510,8 +510,6 @@ class StationReport:
     supported: np.ndarray  # bool per station
     support_fraction: float  # share of segments with the curve on a ridge
     residual_rms_px: float  # RMS offset of supported stations
-    # ... of those whose peak beats `station_threshold` (the scatter check's; NaN: none)
-    detected_rms_px: float
     detected: np.ndarray  # bool per station: supported and its peak beats `station_threshold`
     excess_scatter_px: float  # its part beyond the stations' noise (`excess_scatter`; diagnostic)
     peak_snr_median: float
@@ -522,6 +520,12 @@ class StationReport:
     segments: np.ndarray  # SEG_ON / SEG_BESIDE / SEG_NONE per segment
     segment_offset_px: np.ndarray  # offset of each segment's ridge (NaN: none)
     lsf_std_px: float  # the wire's line-spread std in the photo: the thresholds' unit
+
+    @property
+    def detected_rms_px(self) -> float:
+        """RMS offset of the `detected` stations, the scatter check's (NaN: none)."""
+        off = self.offsets_px[self.detected]
+        return float(np.sqrt(np.mean(off**2))) if len(off) else float("nan")
 
 
 # The profiles are sampled from the evidence map by bilinear interpolation,
@@ -535,7 +539,7 @@ class StationReport:
 # classic 3-point estimate, unbiased to a few hundredths of a px for a
 # ridge of the map's width (std >= 1 px).
 SUBPIXEL_SPAN_PX = 1.0
-# The scatter check's wire points (`StationReport.detected_rms_px`): a
+# The scatter check's wire points (`StationReport.detected`): a
 # station whose ridge peak near the curve (a window 4 px wide) beats this
 # share of the maxima of windows as wide far from the curve
 # (`station_threshold`): 0.9, a 10 % false-alarm rate per station on the
@@ -685,7 +689,6 @@ def analyse_stations(
     off = np.where(supported, off, np.nan)
     rms = float(np.sqrt(np.nanmean(off**2))) if supported.any() else float("nan")
     detected = supported & (peak > station_threshold(offs, prof))
-    detected_rms = float(np.sqrt(np.mean(off[detected] ** 2))) if detected.any() else float("nan")
     seg_pts, seg_normals, seg_tf = segment_stations(curve_px)
     _, seg_prof = profiles_at(maps, seg_pts, seg_normals, N_PROFILE_OFFSETS)
     state, seg_off = _segments(offs, seg_prof, seg_tf, SEGMENT_SNR_MIN, width_px)
@@ -694,7 +697,6 @@ def analyse_stations(
         supported=supported,
         support_fraction=float(np.mean(state == SEG_ON)),
         residual_rms_px=rms,
-        detected_rms_px=detected_rms,
         detected=detected,
         excess_scatter_px=excess_scatter(off),
         peak_snr_median=float(np.median(snr)),
