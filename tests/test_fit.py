@@ -289,3 +289,40 @@ def test_scatter_points_need_a_peak_above_the_backgrounds_own_peaks():
         seen = stations(gray, curve)
         assert seen.detected.mean() > 0.8
         assert seen.detected_rms_px < 0.3
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_an_end_zone_does_not_drag_the_curve_or_the_interval(seed):
+    """A conductor that runs over its pin insulators (0.5 m above the
+    catenary over the 4 m next to each support, `synth.SceneSpec.end_zone_m`)
+    while the clicks stay on the attachment points: the answer is ok, the
+    curve stays on the catenary over the middle 90 % of the span (within
+    0.15 blur FWHM RMS), and the linear 95 % interval holds the true sag.
+    benchmarks/end_zones.py measures the same over zone lengths, rises and
+    two views."""
+    import cv2
+
+    from sagjax import synth
+
+    spec = synth.with_image_scale(
+        synth.SceneSpec(
+            n_neighbour_phases=0,
+            n_crossing_lines=0,
+            n_buildings=1,
+            n_trees=2,
+            end_zone_m=(4.0, 4.0),
+            end_zone_rise_m=0.5,
+        ),
+        0.35,
+    )
+    scene = synth.render(spec, seed=seed)
+    gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), 0).astype(np.float32)
+    m = sagjax.measure(dict(scene.record, image="x.jpg"), image=gray, uncertainty="linear")
+    assert m.status == "ok", m.message
+    t = scene.truth
+    truth = np.asarray(t["centreline_px"])
+    s = np.asarray(t["centreline_s_m"]) / t["span_m"]
+    middle = truth[(s >= 0.05) & (s <= 0.95)]
+    assert curve_rms_px(middle, np.asarray(m.curve_px)) < 0.15 * t["lsf_fwhm_px"]
+    lo, hi = m.uncertainty["linear"]["interval_95_m"]
+    assert lo <= t["sag_m"] <= hi

@@ -530,3 +530,45 @@ def test_supportability_of_a_first_family_scene(small_scene):
     assert s["nearest_other_px_min"] < s["nearest_other_px_median"] < np.inf
     assert s["occluded_fraction"] == small_scene.truth["occluded_fraction"]
     assert isinstance(s["supportable"], bool) and json.dumps(s)
+
+
+# ----------------------------------------------------------------------------
+# End zones: the painted wire leaves the catenary near a support.
+
+
+def test_end_zone_paints_the_wire_off_the_catenary_only_there():
+    """`end_zone_m` / `end_zone_rise_m`: the painted wire runs above the
+    catenary by rise x sin(pi s / length) within the zone (0 at the
+    attachment) and on it elsewhere; the truth stays the catenary's, and the
+    photo differs from the zone-free one only near that end."""
+    base = synth.with_image_scale(SceneSpec(n_neighbour_phases=0, n_crossing_lines=0), 0.35)
+    zone = dataclasses.replace(base, end_zone_m=(4.0, 0.0), end_zone_rise_m=0.5)
+    plain, lifted = render(base, seed=1), render(zone, seed=1)
+    assert "wire_centreline_px" not in plain.truth
+    for key in ("sag_m", "centreline_px", "ends_px"):
+        assert lifted.truth[key] == plain.truth[key]
+    cat = Catenary(*map(tuple, lifted.truth["ends_world_m"]), lifted.truth["catenary_c_m"])
+    s = np.linspace(0.0, cat.span_m, 401)
+    wire = synth.truth.EndZoneWire(cat, (4.0, 0.0), 0.5)
+    lift = wire.points_m(s)[:, 2] - cat.points_m(s)[:, 2]
+    assert lift[0] == pytest.approx(0.0, abs=1e-12)
+    assert lift[s <= 4.0].max() == pytest.approx(0.5, rel=1e-3)
+    assert np.all(lift[s > 4.0] == 0.0)
+    # In the image: the painted centreline is up to ~rise x f / depth px off
+    # the catenary near end 1, on it at end 2.
+    painted, truth = (np.asarray(lifted.truth[k]) for k in ("wire_centreline_px", "centreline_px"))
+    off = np.array([np.min(np.linalg.norm(truth - p, axis=1)) for p in painted[::8]])
+    x_zone = truth[0, 0] + (truth[-1, 0] - truth[0, 0]) * 4.0 / cat.span_m
+    assert off.max() > 3.0
+    assert np.all(off[painted[::8, 0] > x_zone + 2.0] < 0.3)
+    # Pixels change only near the zone (JPEG's 8 px blocks spread it a little).
+    diff = np.abs(lifted.image.astype(float) - plain.image.astype(float)).max(axis=-1)
+    changed_x = np.flatnonzero(diff.max(axis=0) > 4)
+    assert len(changed_x) and changed_x.max() < x_zone + 10.0
+
+
+def test_end_zone_spec_is_checked():
+    with pytest.raises(ValueError, match="end_zone_m"):
+        SceneSpec(end_zone_m=(-1.0, 0.0))
+    with pytest.raises(ValueError, match="leave no span"):
+        SceneSpec(end_zone_m=(25.0, 20.0))

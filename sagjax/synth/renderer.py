@@ -16,6 +16,7 @@ from .layout import _layout
 from .spec import Scene, SceneSpec
 from .truth import (
     _Z_NEAR_M,
+    EndZoneWire,
     _centreline,
     _inside,
     _levelling_deg,
@@ -133,8 +134,10 @@ def render(spec: SceneSpec, seed: int = 0) -> Scene:
     if np.any(ec[:, 2] <= _Z_NEAR_M):
         raise ValueError("An attachment point is behind the camera: check yaw_deg/position_m.")
     epx = cam.project_cam(ec)
+    zones = spec.end_zone_m
     if epx[0, 0] > epx[1, 0]:
         e, epx = e[::-1].copy(), epx[::-1].copy()
+        zones = zones[::-1]
     for k in range(2):
         x, y = epx[k]
         if not (0 <= x <= W - 1 and 0 <= y <= H - 1):
@@ -150,6 +153,10 @@ def render(spec: SceneSpec, seed: int = 0) -> Scene:
     fully_in_frame = len(runs) == 1 and bool(in_img.all())
     s_main, px_main = s_main[in_img], px_main[in_img]
     widths = _wire_px_width(cam, main, s_main, spec.diameter_m)
+    # The painted conductor: the catenary, or off it in the end zones.
+    painted_runs = runs
+    if spec.end_zone_rise_m != 0 and any(z > 0 for z in zones):
+        painted_runs = _centreline(cam, EndZoneWire(main, zones, spec.end_zone_rise_m), clip=True)
 
     lay = _layout(spec, cam, main, rng_geo)
     img_u8, masks = _background(spec, cam, lay, rng_tex)
@@ -175,7 +182,7 @@ def render(spec: SceneSpec, seed: int = 0) -> Scene:
         key=lambda wr: -float(np.linalg.norm(np.mean([wr.cat.end_a_m, wr.cat.end_b_m], 0) - cam.C)),
     )
     for wire in order:
-        wruns = runs if wire.kind == "main" else _centreline(cam, wire.cat, clip=True)
+        wruns = painted_runs if wire.kind == "main" else _centreline(cam, wire.cat, clip=True)
         lvl = level + wire.haze * (ref.astype(np.float32) - level)
         occ = [masks[k] for k in wire.occluded_by if k in masks]
         for s, px in wruns:
@@ -267,6 +274,8 @@ def render(spec: SceneSpec, seed: int = 0) -> Scene:
         "noise_std_gray": float(spec.noise_std),
         "segment_contrast_gray": seg_contrast,
     }
+    if painted_runs is not runs:
+        truth["wire_centreline_px"] = np.concatenate([px for _, px in painted_runs]).tolist()
     return Scene(image=image, jpeg_bytes=jpeg, record=record, truth=truth, spec=spec, seed=seed)
 
 

@@ -52,6 +52,15 @@ class SceneSpec:
     slightly different sag), `n_crossing_lines` (other spans further away),
     `n_occluders` (tree crowns in front of parts of the wire, never its ends).
 
+    **End zones:** near a support a real conductor may leave the catenary
+    (it runs over a pin insulator, a clamp or a jumper). `end_zone_m` =
+    (length at end 1, length at end 2), horizontal metres from each
+    attachment point (0: none; end 1 = `end1_m`), and `end_zone_rise_m`: the
+    painted wire runs above the catenary there by rise x sin(pi s / length),
+    0 at the attachment and at the zone's inner end. The truth (sag, centre
+    line) stays the catenary's; `truth["wire_centreline_px"]` is the painted
+    wire's.
+
     **Sensor:** `psf_sigma_px` (Gaussian PSF), `noise_std` (gray levels),
     `jpeg_quality`, `color` (BGR output, else gray).
 
@@ -84,6 +93,8 @@ class SceneSpec:
     color: bool = True
     click_sigma_px: float = 2.0
     range_sigma_m: float = 0.05
+    end_zone_m: tuple[float, float] = (0.0, 0.0)
+    end_zone_rise_m: float = 0.0
 
     def __post_init__(self) -> None:
         cam = _normalise_intrinsics(self.camera)
@@ -114,6 +125,15 @@ class SceneSpec:
             raise ValueError(
                 "SceneSpec ends must be horizontally apart (a vertical span has no sag)."
             )
+        zones = tuple(float(x) for x in self.end_zone_m)
+        if len(zones) != 2 or not all(0.0 <= z for z in zones):
+            raise ValueError(f"SceneSpec.end_zone_m must be two lengths >= 0 (metres), got {zones}.")
+        if sum(zones) >= np.hypot(*(e2 - e1)[:2]):
+            raise ValueError(
+                f"SceneSpec.end_zone_m {zones} leave no span between them: their sum must be "
+                "less than the horizontal span."
+            )
+        object.__setattr__(self, "end_zone_m", zones)
 
 
 @dataclass(frozen=True, eq=False)

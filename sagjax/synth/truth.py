@@ -91,6 +91,38 @@ class Catenary:
         return p
 
 
+@dataclass(frozen=True)
+class EndZoneWire:
+    """A conductor that follows `cat` except near its supports, where it runs
+    above it by rise_m x sin(pi s / length) over `zone_m` = (length from end
+    a, length from end b) (horizontal metres; 0: none): what a stiff wire over
+    a pin insulator, a clamp or a jumper does. Quacks like a Catenary for
+    projection (`span_m`, `points_m`); its sag is `cat`'s."""
+
+    cat: Catenary
+    zone_m: tuple[float, float]
+    rise_m: float
+
+    @property
+    def span_m(self) -> float:
+        return self.cat.span_m
+
+    def lift_m(self, s_m: np.ndarray) -> np.ndarray:
+        """Height above the catenary at horizontal positions `s_m`, metres."""
+        s = np.asarray(s_m, dtype=np.float64)
+        lift = np.zeros_like(s)
+        for d, length in ((s, self.zone_m[0]), (self.span_m - s, self.zone_m[1])):
+            if length > 0:
+                inside = (d >= 0) & (d <= length)
+                lift += np.where(inside, self.rise_m * np.sin(np.pi * np.clip(d / length, 0, 1)), 0)
+        return lift
+
+    def points_m(self, s_m: np.ndarray) -> np.ndarray:
+        p = self.cat.points_m(s_m)
+        p[:, 2] += self.lift_m(s_m)
+        return p
+
+
 def catenary_from_sag(end_a_m: Sequence[float], end_b_m: Sequence[float], sag_m: float) -> Catenary:
     """The catenary through both ends whose largest vertical distance to the
     chord is `sag_m` (level or inclined span). Raises ValueError if sag <= 0."""
