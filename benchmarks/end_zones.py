@@ -132,14 +132,16 @@ def main() -> None:
         for r in sel:
             k = r["status"] + (f"/{r['reason']}" if r["reason"] else "")
             statuses[k] = statuses.get(k, 0) + 1
-        med = lambda key: (
-            float(np.median([r[key] for r in ok if r.get(key) is not None])) if ok else float("nan")
-        )  # noqa: E731
-        mx = lambda key: (
-            float(np.max([abs(r[key]) for r in ok if r.get(key) is not None]))
-            if ok
-            else float("nan")
-        )  # noqa: E731
+
+        def values(key):
+            return [r[key] for r in ok if r.get(key) is not None]
+
+        def med(key):
+            return float(np.median(values(key))) if values(key) else float("nan")
+
+        def mx(key):
+            return float(np.max(np.abs(values(key)))) if values(key) else float("nan")
+
         return {
             "n": len(sel),
             "statuses": statuses,

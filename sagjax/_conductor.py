@@ -112,6 +112,15 @@ MAX_SCATTER_WIDTHS = 0.5
 # wrong ones (1.1-117 px off), so counting runs instead would let those 6 on
 # to the later checks.
 MAX_BESIDE_SEGMENTS = 1
+# End zones (issue 10, item 3): next to a support a conductor may leave the
+# catenary through the attachment point (it runs over a pin insulator, a
+# clamp or a jumper), so the curve runs beside it in the segment that
+# touches the end. The first and the last segment (1/16 of the curve each)
+# beside a ridge do not count toward MAX_BESIDE_SEGMENTS; they are reported
+# (`detail["end_zones"]`: which ends). benchmarks/end_zones.py: 4 m zones at
+# both ends of a 40 m span were refused as `beside` on exactly those two
+# segments while the curve stayed on the catenary elsewhere.
+END_ZONE_SEGMENTS = (0, -1)
 # The refinement bounds each end to 3 click sigmas (`_refine.END_BOUND_SIGMAS`):
 # an end pinned at that bound wanted to go further.
 MAX_END_SLIDE_SIGMAS = 2.9
@@ -332,7 +341,11 @@ def own_checks(h: Hypothesis) -> tuple[str, str, dict]:
         detail["unsupported_runs"] = segment_runs(st.segments != 1)
         return R.WEAK_EVIDENCE, "partial", detail
     beside = st.segments == -1
-    if beside.sum() > MAX_BESIDE_SEGMENTS:
+    end_zone = np.zeros_like(beside)
+    end_zone[list(END_ZONE_SEGMENTS)] = beside[list(END_ZONE_SEGMENTS)]
+    if end_zone.any():
+        detail["end_zones"] = [1 + int(i != 0) for i in END_ZONE_SEGMENTS if beside[i]]
+    if (beside & ~end_zone).sum() > MAX_BESIDE_SEGMENTS:
         detail["beside_runs"] = segment_runs(beside)
         detail["beside_offsets_px"] = st.segment_offset_px[beside].tolist()
         return R.AMBIGUOUS, "beside", detail

@@ -305,6 +305,9 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
             "hypotheses": [h.as_dict() for h in fit.hypotheses],
             "chosen_hypothesis": choice.index,
             "merged_segments": choice.detail.get("merged_segments"),
+            # Ends whose segment runs beside a ridge (an end zone: the wire
+            # over its insulator; not counted as beside, `_conductor`).
+            "end_zones": choice.detail.get("end_zones"),
             # Neighbours the station map does not resolve, fitted on the
             # two-line centres and judged by the clicks (rule 4).
             "close_rivals": choice.detail.get("close_rivals"),
@@ -364,7 +367,10 @@ def _choice_message(fit, rec, model) -> str:
     d = ch.detail
     win = fit.hypotheses[ch.index]
     if ch.status == R.OK:  # the number itself comes from the refit (`add_uncertainty`)
-        return f"conductor found ({model}, refined; confidence {ch.confidence:.2f}); sag from the refit"
+        return (
+            f"conductor found ({model}, refined; confidence {ch.confidence:.2f}); sag from the "
+            f"refit{R.end_zone_note(d)}"
+        )
     if ch.reason == "no_wire":
         return (
             f"no wire found along the fitted curve (clear ridge at {100 * st.support_fraction:.0f} % "

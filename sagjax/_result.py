@@ -138,6 +138,19 @@ def _jsonable(x):
     return x
 
 
+def end_zone_note(diagnostics: dict) -> str:
+    """"; ..." for an ok message whose curve runs beside the wire in an end
+    segment (`_conductor.END_ZONE_SEGMENTS`), else ""."""
+    ends = diagnostics.get("end_zones") or []
+    if not ends:
+        return ""
+    where = " and ".join(f"end {e}" for e in ends)
+    return (
+        f"; next to {where} the wire runs beside the curve (over its insulator, a clamp or a "
+        "jumper?): check the overlay there"
+    )
+
+
 def default_model(method: str | None) -> str:
     """The curve model a method uses when none is asked for."""
     return "parabola" if method == "paper" else "catenary"

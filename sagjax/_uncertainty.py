@@ -680,7 +680,7 @@ def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None
     if status == R.OK:
         message = (
             f"sag {sag:.4g} m, 95 % interval {interval[0]:.4g}-{interval[1]:.4g} m "
-            f"({res.model}, {kind}{_confidence(res)})"
+            f"({res.model}, {kind}{_confidence(res)}){R.end_zone_note(res.diagnostics)}"
         )
     return replace(
         res,

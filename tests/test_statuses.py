@@ -332,13 +332,15 @@ def test_the_right_one_of_three_conductors_by_the_clicks():
 class _Stations:
     """The StationReport fields `_conductor.choose` reads, made by hand."""
 
-    def __init__(self, support, rms=0.3, beside=0, detected_rms=None):
+    def __init__(self, support, rms=0.3, beside=0, detected_rms=None, segments=None):
         self.support_fraction = support
         self.residual_rms_px = rms
         self.detected_rms_px = rms if detected_rms is None else detected_rms
         self.lsf_std_px = 1.0
         self.segments = np.array(
-            [1] * int(16 * support) + [-1] * beside + [0] * (16 - int(16 * support) - beside)
+            segments
+            if segments is not None
+            else [1] * int(16 * support) + [-1] * beside + [0] * (16 - int(16 * support) - beside)
         )
         self.segment_offset_px = np.zeros(16)
 
@@ -421,3 +423,27 @@ def test_an_end_sliding_along_its_wire_does_not_make_a_neighbour_win():
     far = hyp([1.0, 3.0], [1.0, 3.0])
     ch = C.choose([far, clicked])
     assert (ch.status, ch.index) == (R.OK, 1)
+
+
+def test_a_ridge_beside_the_end_segments_is_an_end_zone_not_a_refusal():
+    """Next to a support the wire may run over its insulator, off the
+    catenary through the attachment point: beside a ridge in the first or
+    the last segment does not count toward `MAX_BESIDE_SEGMENTS`, and is
+    reported; anywhere else, two beside segments still refuse."""
+
+    def checks(beside_at):
+        segments = [1] * 16
+        for i in beside_at:
+            segments[i] = -1
+        return C.own_checks(_hyp(0.875, [0.1, 0.1], segments=segments))
+
+    status, reason, detail = checks([0, 15])
+    assert (status, reason, detail["end_zones"]) == (R.OK, "", [1, 2])
+    assert checks([0, 7])[:2] == (R.OK, "")
+    assert checks([0, 7, 9])[:2] == (R.AMBIGUOUS, "beside")
+    assert checks([1, 7])[:2] == (R.AMBIGUOUS, "beside")
+    assert "end_zones" not in checks([7])[2]
+    # ... and the ok answer says where and what to check.
+    note = R.end_zone_note({"end_zones": detail["end_zones"]})
+    assert "end 1 and end 2" in note and "overlay" in note
+    assert R.end_zone_note({}) == R.end_zone_note({"end_zones": None}) == ""

@@ -127,7 +127,9 @@ class SceneSpec:
             )
         zones = tuple(float(x) for x in self.end_zone_m)
         if len(zones) != 2 or not all(0.0 <= z for z in zones):
-            raise ValueError(f"SceneSpec.end_zone_m must be two lengths >= 0 (metres), got {zones}.")
+            raise ValueError(
+                f"SceneSpec.end_zone_m must be two lengths >= 0 (metres), got {zones}."
+            )
         if sum(zones) >= np.hypot(*(e2 - e1)[:2]):
             raise ValueError(
                 f"SceneSpec.end_zone_m {zones} leave no span between them: their sum must be "
