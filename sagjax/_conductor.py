@@ -24,8 +24,9 @@ clicked ends can. The rule, in order:
    measured in the photo (blur, wire width and defocus together) rather than
    absolute pixels: at most one isolated segment where the curve runs beside
    a ridge instead of on it (the end segments aside: an end zone, where the
-   wire may run over its insulator, is reported, not refused), scatter of the wire points that stand above
-   the background's own peaks below `MAX_SCATTER_WIDTHS`,
+   wire may run over its insulator, is reported, not refused), scatter of
+   the wire points that stand above the background's own peaks below
+   `MAX_SCATTER_WIDTHS`,
    and no end that had to slide more than
    `MAX_END_SLIDE_SIGMAS` click sigmas, nor both ends together beyond
    `MAX_END_CHI2` (a slide that far is onto another conductor or off the

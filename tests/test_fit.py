@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scenes import curve_rms_px, padded_view, paper_view
+from scenes import curve_rms_px, decode, padded_view, paper_view
 from support import XLA_COMPILE, jax_events
 
 import sagjax
@@ -300,8 +300,6 @@ def test_an_end_zone_does_not_drag_the_curve_or_the_interval(seed):
     0.15 blur FWHM RMS), and the linear 95 % interval holds the true sag.
     benchmarks/end_zones.py measures the same over zone lengths, rises and
     two views."""
-    import cv2
-
     from sagjax import synth
 
     spec = synth.with_image_scale(
@@ -316,8 +314,7 @@ def test_an_end_zone_does_not_drag_the_curve_or_the_interval(seed):
         0.35,
     )
     scene = synth.render(spec, seed=seed)
-    gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), 0).astype(np.float32)
-    m = sagjax.measure(dict(scene.record, image="x.jpg"), image=gray, uncertainty="linear")
+    m = sagjax.measure(dict(scene.record, image="x.jpg"), image=decode(scene), uncertainty="linear")
     assert m.status == "ok", m.message
     t = scene.truth
     truth = np.asarray(t["centreline_px"])
