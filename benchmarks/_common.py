@@ -83,15 +83,36 @@ def write_results(
     return pj, pm
 
 
+SCALAR_LIST_MAX = 64  # flat lists up to this long are kept (per-segment states, end zones)
+
+
+def _scalar(v):
+    """v as a JSON scalar, or None where it is not one (the second value: whether it was)."""
+    if isinstance(v, (bool, int, float, str)) or v is None:
+        return v, True
+    if isinstance(v, (np.floating, np.integer, np.bool_)):
+        return v.item(), True
+    return None, False
+
+
 def scalars(d: dict) -> dict:
-    """The scalar entries of a diagnostics dict (the estimator's keys change;
-    keep them all for offline analysis)."""
+    """The scalar entries of a diagnostics dict, and its short flat lists of
+    scalars (the per-segment states, the end zones: a rule on segment
+    patterns can then be replayed from the stored run). The estimator's keys
+    change; keep them all for offline analysis."""
     out = {}
     for k, v in d.items():
-        if isinstance(v, (bool, int, float, str)) or v is None:
-            out[k] = v
-        elif isinstance(v, (np.floating, np.integer, np.bool_)):
-            out[k] = v.item()
+        value, ok = _scalar(v)
+        if ok:
+            out[k] = value
+        elif isinstance(v, (list, tuple, np.ndarray)) and 0 < len(v) <= SCALAR_LIST_MAX:
+            items = (
+                [_scalar(x) for x in np.asarray(v).tolist()]
+                if isinstance(v, np.ndarray)
+                else [_scalar(x) for x in v]
+            )
+            if all(ok for _, ok in items):
+                out[k] = [x for x, _ in items]
     return out
 
 
