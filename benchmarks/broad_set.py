@@ -988,9 +988,7 @@ def markdown(rows, s_ref, s_pap, verdict_table, args, wall_s, library=None) -> s
 
 def run_scene(i: int, spec, set_seed: int) -> dict:
     scene = synth.render(spec, seed=RENDER_SEED_STRIDE * set_seed + i)
-    gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE).astype(
-        np.float32
-    )
+    gray = scene.gray()
     # measure() validates record["image"] as a file name even when image= is given.
     record = dict(scene.record, image=f"broad_{i:03d}.jpg")
     truth = scene.truth

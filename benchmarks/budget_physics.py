@@ -41,7 +41,6 @@ import sys
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -140,9 +139,7 @@ GROUPS = (
 
 def run_case(label: str, spec: synth.SceneSpec, range_sigma_m: float, seed: int = 1) -> dict:
     scene = synth.render(spec, seed=seed)
-    gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE).astype(
-        np.float32
-    )
+    gray = scene.gray()
     rec = record_for(scene, range_sigma_m)
     t0 = time.perf_counter()
     m = measure(rec, image=gray, uncertainty="linear")

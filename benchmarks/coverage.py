@@ -56,7 +56,6 @@ import sys
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -267,8 +266,7 @@ def run_trial(
     i: int, spec, seed: int, use_mcmc: bool, mcmc_options: dict | None, family: int = 1
 ) -> dict:
     spec, scene = render_trial(family, spec, i)
-    gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE)
-    gray = gray.astype(np.float32)
+    gray = scene.gray()
     rng = np.random.default_rng([seed, i, 7])
     info = scene_summary(spec, scene)
     f_px = 0.5 * (spec.camera["fx"] + spec.camera["fy"])

@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import time
 
-import cv2
 import numpy as np
 from _common import write_results
 from broad_set import polyline_distance_px
@@ -51,10 +50,8 @@ WHERE = ("end 1", "both ends")
 
 def measure(spec: synth.SceneSpec, seed: int) -> dict:
     scene = synth.render(spec, seed=seed)
-    gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE)
-    m = sagjax.measure(
-        dict(scene.record, image="scene.jpg"), image=gray.astype(np.float32), uncertainty="linear"
-    )
+    gray = scene.gray()
+    m = sagjax.measure(dict(scene.record, image="scene.jpg"), image=gray, uncertainty="linear")
     t = scene.truth
     true_sag = float(t["sag_m"])
     truth = np.asarray(t["centreline_px"], float)

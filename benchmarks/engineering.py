@@ -38,7 +38,6 @@ import sys
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -104,8 +103,7 @@ def run_trial(i: int, spec, seed: int) -> list[dict]:
     """Two rows for scene i: the record with exact inputs (accuracy) and with
     inputs perturbed by their stated uncertainties (coverage)."""
     scene = synth.render(spec, seed=i)
-    gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE)
-    gray = gray.astype(np.float32)
+    gray = scene.gray()
     rng = np.random.default_rng([seed, i, 13])
     lab = spec.background == "lab"
     has_dist = bool(np.any(np.asarray(spec.camera["dist"]) != 0))

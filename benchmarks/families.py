@@ -150,8 +150,7 @@ def run_scene(family: int, i: int, spec, set_seed: int, noisy: bool, fail_dir: P
     t0 = time.perf_counter()
     scene = render_of(family, spec, RENDER_SEED_STRIDE * set_seed + i)
     t_render = time.perf_counter() - t0
-    gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE)
-    gray = gray.astype(np.float32)
+    gray = scene.gray()
     t0 = time.perf_counter()
     sup = supportability(scene, gray)
     t_support = time.perf_counter() - t0

@@ -25,7 +25,6 @@ import argparse
 
 import broad_set as bs
 import coverage as cov
-import cv2
 import numpy as np
 
 from sagjax import measure
@@ -55,8 +54,7 @@ def offsets_along(curve_px: np.ndarray, other_px: np.ndarray, n: int = N_SEGMENT
 
 def probe(family: int, seed: int, i: int) -> str:
     spec, scene = cov.render_trial(family, cov.specs_of(family, i + 1, seed)[i], i)
-    gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE)
-    gray = gray.astype(np.float32)
+    gray = scene.gray()
     # The trial's own random stream, as `coverage.run_trial` draws it.
     rng = np.random.default_rng([seed, i, 7])
     info = cov.scene_summary(spec, scene)

@@ -25,9 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-import cv2
 import jax
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_results  # noqa: E402
@@ -55,8 +53,7 @@ class _CompileLog(logging.Handler):
 def _scene(scale: float, seed: int):
     spec = synth.with_image_scale(synth.SceneSpec(), scale)
     scene = synth.render(spec, seed=seed)
-    gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE)
-    return scene, gray.astype(np.float32)
+    return scene, scene.gray()
 
 
 def main(argv=None) -> int:

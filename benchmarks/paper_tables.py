@@ -33,7 +33,6 @@ import sys
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -70,13 +69,6 @@ def library_line(lib: dict) -> str:
     files = [x.split()[-1] for x in lib["sagjax_uncommitted"]]
     extra = f" with uncommitted changes in {', '.join(files)}" if files else ""
     return f"sagjax at git {lib['git_head']}{extra}"
-
-
-def decode_gray(jpeg_bytes: bytes) -> np.ndarray:
-    """Decode the scene's JPEG as a user's file would be read."""
-    return cv2.imdecode(np.frombuffer(jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE).astype(
-        np.float32
-    )
 
 
 def perturbed_record(record: dict, row: int) -> dict:
@@ -131,7 +123,7 @@ def measure_rows(views, indices) -> list[dict]:
         t0 = time.perf_counter()
         scene = synth.render(v.spec, seed=i)
         t_render = time.perf_counter() - t0
-        gray = decode_gray(scene.jpeg_bytes)
+        gray = scene.gray()
         true_m = float(scene.truth["sag_m"])
         # Placeholder file name: the image is passed as an array.
         rec = dict(scene.record, image=f"row{i}.jpg")

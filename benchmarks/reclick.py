@@ -19,7 +19,6 @@ import argparse
 import time
 from collections import Counter
 
-import cv2
 import numpy as np
 from _common import write_results
 
@@ -42,8 +41,7 @@ def scenes(family: int, n: int, seed: int):
         render = family2.render_family2
     for i, spec in enumerate(specs):
         sc = render(spec, seed=1_000_003 * seed + i)
-        gray = cv2.imdecode(np.frombuffer(sc.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE)
-        yield i, dict(sc.record, image=f"scene_{i:03d}.jpg"), gray.astype(np.float32)
+        yield i, dict(sc.record, image=f"scene_{i:03d}.jpg"), sc.gray()
 
 
 def reclick(record: dict, rng: np.random.Generator) -> dict:

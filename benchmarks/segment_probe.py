@@ -25,7 +25,6 @@ import argparse
 from functools import partial
 
 import broad_set as bs
-import cv2
 import families as F
 import numpy as np
 
@@ -63,8 +62,7 @@ def ridge_maps(gray: np.ndarray, curve_px: np.ndarray, sigmas_px) -> dict[float,
 def probe(family: int, seed: int, i: int, sigmas_px) -> str:
     spec = F.specs_of(family, i + 1, seed)[i]
     scene = F.render_of(family, spec, F.RENDER_SEED_STRIDE * seed + i)
-    gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE)
-    gray = gray.astype(np.float32)
+    gray = scene.gray()
     sup = supportability(scene, gray)
     truth = np.asarray(scene.truth["centreline_px"], float)
     m = sagjax.measure(dict(scene.record, image=f"f{family}_{i:03d}.jpg"), image=gray)

@@ -12,9 +12,7 @@ from sagjax import synth
 
 def decode(scene) -> np.ndarray:
     """The scene's JPEG decoded exactly as a user's photo file would be."""
-    return cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE).astype(
-        np.float32
-    )
+    return scene.gray()
 
 
 @functools.cache

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import cv2
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -32,8 +31,7 @@ def _x64() -> bool:
 @pytest.fixture(scope="module")
 def case():
     scene = synth.render(SPEC, seed=5)
-    gray = cv2.imdecode(np.frombuffer(scene.jpeg_bytes, np.uint8), cv2.IMREAD_GRAYSCALE)
-    gray = gray.astype(np.float32)
+    gray = scene.gray()
     cam = scene.record["camera"]
     record = dict(
         scene.record,

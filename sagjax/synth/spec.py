@@ -152,6 +152,15 @@ class Scene:
     spec: SceneSpec
     seed: int
 
+    def gray(self) -> np.ndarray:
+        """The photo as the estimator reads the file: `jpeg_bytes` decoded to
+        gray by OpenCV, float32 (H, W). Benchmarks and tests pass this as
+        `measure(..., image=)`, so they see what a user's file gives."""
+        import cv2  # the renderers need OpenCV anyway; spec itself does not
+
+        buf = np.frombuffer(self.jpeg_bytes, np.uint8)
+        return cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE).astype(np.float32)
+
 
 def _normalise_intrinsics(camera: dict[str, Any]) -> dict[str, Any]:
     """Intrinsics dict with float fx, fy, cx, cy, int width/height, 5-term dist."""

@@ -57,12 +57,6 @@ def _others(truth: dict) -> list[np.ndarray]:
     return [p for p in out if len(p) >= 2]
 
 
-def _gray(scene) -> np.ndarray:
-    """The photo as the estimator's pipeline reads it (JPEG decoded to gray)."""
-    buf = np.frombuffer(scene.jpeg_bytes, np.uint8)
-    return cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE).astype(np.float32)
-
-
 def _sample(gray: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Bilinear samples at points (..., 2) (x, y), replicated borders."""
     shape = pts.shape[:-1]
@@ -127,7 +121,7 @@ def supportability(scene, gray: np.ndarray | None = None) -> dict[str, Any]:
 
     truth = scene.truth
     if gray is None:
-        gray = _gray(scene)
+        gray = scene.gray()
     gray = np.ascontiguousarray(gray, np.float32)
     table = _profile_table(scene)
     tp = np.asarray(truth["centreline_px"], np.float64).reshape(-1, 2)
