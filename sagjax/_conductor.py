@@ -24,7 +24,10 @@ clicked ends can. The rule, in order:
    measured in the photo (blur, wire width and defocus together) rather than
    absolute pixels: at most one isolated segment where the curve runs beside
    a ridge instead of on it (the end segments aside: an end zone, where the
-   wire may run over its insulator, is reported, not refused), scatter of
+   wire may run over its insulator, is reported, not refused; and segments
+   where the gray profile's two-line fit puts one line on the curve and the
+   other where the ridge was, a neighbour merged with the wire there:
+   `paired_segments`), scatter of
    the wire points that stand above the background's own peaks below
    `MAX_SCATTER_WIDTHS`,
    and no end that had to slide more than
@@ -39,7 +42,9 @@ clicked ends can. The rule, in order:
      lines of one common width (`_lineprofile`); a segment shows a merged
      neighbour when two lines explain it better by at least
      `MERGE_DELTA_CHI2` (noise units of the segment's own mean), the weaker
-     has at least `MERGE_MIN_SHARE` of the stronger's contrast, they lie on
+     has at least `MERGE_MIN_SHARE` of the stronger's contrast, two lines
+     also beat one line beside an edge of the background by as much (a wire
+     along a skyline is one line), they lie on
      either side of the curve, at least `MERGE_OFF_WIDTHS` from it and at
      most `MERGE_MAX_SEP_WIDTHS` apart, and the single-line fit sits on the
      curve (within `MERGE_ONE_ON_WIDTHS`): the curve follows the centre of
@@ -98,8 +103,12 @@ CLICK_MARGIN = 2.0
 # the background's own (`_refine.station_threshold`, `StationReport.
 # detected_rms_px`): noise peaks that pass as wire points on a faint wire
 # spread the points without the curve being off (session 11, benchmarks/
-# results/experiments/station_null.md).
-MAX_SCATTER_WIDTHS = 0.5
+# results/experiments/station_null.md). 0.6, not 0.5 (session 13, chosen on
+# family 1 seed 0, where no wrong curve was refused by this check and four
+# right ones at 0.53-0.55 were; a blend that rule 4 flags has its curve at
+# least MERGE_OFF_WIDTHS = 0.75 from both wires: benchmarks/results/
+# experiments/wire_checks_session13.md).
+MAX_SCATTER_WIDTHS = 0.6
 # Not the check: the scatter beyond the points' own noise
 # (`StationReport.excess_scatter_px`, a diagnostic). Chosen on family 1 seed 0
 # it gained 7 right answers of 120 and no wrong one, but on fresh seed 7 it let
@@ -212,6 +221,10 @@ class Hypothesis:
     end_bound_sigmas: np.ndarray | None = None
     # (2,) |component of (end - click) across the curve| / click sigma (None: not measured).
     end_across_sigmas: np.ndarray | None = None
+    # (N_SEGMENTS,) bool: a segment beside a ridge on the station map where
+    # the gray profile's two-line fit puts one line on the curve and the
+    # other where the map saw the ridge (`paired_segments`; None: not tested).
+    paired_segments: np.ndarray | None = None
 
     @property
     def end_chi2(self) -> float:
@@ -343,6 +356,9 @@ def own_checks(h: Hypothesis) -> tuple[str, str, dict]:
         detail["unsupported_runs"] = segment_runs(st.segments != 1)
         return R.WEAK_EVIDENCE, "partial", detail
     beside = st.segments == -1
+    if h.paired_segments is not None and (beside & h.paired_segments).any():
+        detail["paired_segments"] = np.flatnonzero(beside & h.paired_segments).tolist()
+        beside = beside & ~h.paired_segments
     end_zone = np.zeros_like(beside)
     end_zone[list(END_ZONE_SEGMENTS)] = beside[list(END_ZONE_SEGMENTS)]
     if end_zone.any():
@@ -464,6 +480,7 @@ def merged_segments(tests) -> np.ndarray:
         return bool(
             c1 < 0.0 < c2  # the curve between the two lines ...
             and t.curve_off_widths >= MERGE_OFF_WIDTHS  # ... on neither ...
+            and t.edge_delta_chi2 >= MERGE_DELTA_CHI2  # ... not one wire beside an edge ...
             and t.separation_widths <= MERGE_MAX_SEP_WIDTHS  # ... which the blur merges ...
             # ... into one ridge that the curve is on.
             and abs(t.one.centres_px[0]) <= MERGE_ONE_ON_WIDTHS * t.one.width_px
@@ -490,6 +507,29 @@ def close_line_offsets(tests, side: int) -> np.ndarray:
     if np.isfinite(off).sum() < CLOSE_MIN_SEGMENTS:
         off[:] = np.nan
     return off
+
+
+def paired_segments(tests, ridge_offsets_px: np.ndarray) -> np.ndarray:
+    """Bool per segment: the station map saw a ridge beside the curve
+    (signed offset `ridge_offsets_px`) that is a neighbour merged with the
+    curve's own wire at the blur scale. The two-line fit of the segment's
+    gray profile resolves two lines (`two_lines_resolved`), the curve on
+    one of them (within CLOSE_ON_WIDTHS of the line's width) and the other
+    on the side of the map's ridge: the map's single peak is the blend's
+    centre, pulled off the wire by the neighbour. Such a segment does not
+    count as beside (rule 3); the neighbour is judged by rule 4 like any
+    unresolved one."""
+    out = np.zeros(len(tests), bool)
+    for i, t in enumerate(tests):
+        if not (two_lines_resolved(t) and np.isfinite(ridge_offsets_px[i])):
+            continue
+        c = np.asarray(t.two.centres_px, np.float64)
+        near = int(np.argmin(np.abs(c)))
+        out[i] = bool(
+            abs(c[near]) <= CLOSE_ON_WIDTHS * t.two.width_px
+            and np.sign(c[1 - near]) == np.sign(ridge_offsets_px[i])
+        )
+    return out
 
 
 def clutter_rate(clutter_snr: np.ndarray, snr_min: float) -> float:

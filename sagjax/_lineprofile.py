@@ -21,15 +21,25 @@ chi-square from one line to two, in units of the noise of the profile
 itself: a likelihood ratio (Gaussian noise), judged against a threshold in
 noise units, with the separation and the curve's position in units of w.
 
+A wire along an edge of the background (the skyline of a tree, a roof) is
+the one lone line that two lines fit far better than one: the straight
+background cannot follow the step, and a line on each shoulder can. So
+the alternative to two lines is also one line beside a blurred step (a flat
+background with one edge, `fit_line_and_edge`), and two lines count as two
+wires only when they beat that as well (`MergeTest.edge_delta_chi2`).
+
 Pure NumPy functions on one profile; `merged_segments` applies them to the
 mean profiles of the segments of a curve.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+_erf = np.vectorize(math.erf, otypes=[np.float64])
 
 CENTRE_STEP_WIDTHS = 0.1  # grid of line centres, in units of w
 CENTRE_REACH_WIDTHS = 3.0  # centres searched within +-this many w of the curve
@@ -45,6 +55,8 @@ class LineFit:
     rss: float  # residual sum of squares (gray^2)
     width_px: float  # the lines' std
     bar_px: float = 0.0  # the line's own width before the blur (0: thin)
+    # `fit_line_and_edge`: where the edge is (background: b0, 0, the step).
+    edge_px: float = float("nan")
 
 
 def line_design(
@@ -127,6 +139,58 @@ def fit_lines(
     return best
 
 
+def edge_design(offsets_px: np.ndarray, edges_px: np.ndarray, width_px: float) -> np.ndarray:
+    """(n_samples, n_edges) unit steps at `edges_px`, blurred like a line:
+    the Gaussian CDF of std `width_px` (0 before the edge, 1 after)."""
+    z = (np.asarray(offsets_px, np.float64)[:, None] - np.asarray(edges_px)[None, :]) / width_px
+    return 0.5 * (1.0 + _erf(z / math.sqrt(2.0)))
+
+
+def fit_line_and_edge(offsets_px, profiles, width_px: float, widths_px=None) -> list[LineFit]:
+    """The least-squares best single thin line beside a blurred edge (a
+    step in a flat background: a wire along the skyline of a tree, a roof or
+    a wall), for each profile: line centre and edge position each on
+    `centre_grid(width_px)`, one width for both (the best of `widths_px`).
+    The alternative to two lines that an edge offers: a wire with a step on
+    one side fits two lines better than one line, without a second wire."""
+    u = np.asarray(offsets_px, np.float64)
+    Y = np.atleast_2d(np.asarray(profiles, np.float64))
+    g = centre_grid(width_px)
+    m = len(g)
+    li, ei = np.meshgrid(np.arange(m), np.arange(m), indexing="ij")
+    # No slope beside the step: a step at the rim of the grid and a slope
+    # together make a second bump, which is what two lines are.
+    idx = np.stack([np.zeros(m * m, int), 2 + m + ei.ravel(), 2 + li.ravel()], axis=1)
+    yy = np.sum(Y * Y, axis=1)
+    best_rss = np.full(len(Y), np.inf)
+    best: list[LineFit | None] = [None] * len(Y)
+    for w in np.atleast_1d(width_px if widths_px is None else widths_px):
+        w = float(w)
+        basis = np.column_stack([line_design(u, g, w), edge_design(u, g, w)]).T  # (2 + 2m, n)
+        M = basis @ basis.T
+        AtA = M[idx[:, :, None], idx[:, None, :]] + 1e-9 * np.eye(3)
+        Atb = (basis @ Y.T)[idx]
+        coef = np.linalg.solve(AtA, Atb)
+        rss = yy[None, :] - np.sum(coef * Atb, axis=1)
+        k = np.argmin(rss, axis=0)
+        for s_i, k_i in enumerate(k):
+            if rss[k_i, s_i] < best_rss[s_i]:
+                best_rss[s_i] = rss[k_i, s_i]
+                c = coef[k_i, :, s_i]
+                cols = basis[idx[k_i]].T
+                r = Y[s_i] - cols @ c
+                best[s_i] = LineFit(
+                    np.array([g[li.ravel()[k_i]]]),
+                    c[2:],
+                    np.array([c[0], 0.0, c[1]]),
+                    float(r @ r),
+                    w,
+                    0.0,
+                    float(g[ei.ravel()[k_i]]),
+                )
+    return best
+
+
 def fit_one_line(offsets_px, profile, width_px: float, widths_px=None, bars_px=(0.0,)) -> LineFit:
     """The best single line (see `fit_lines`)."""
     return fit_lines(offsets_px, profile, 1, width_px, widths_px, bars_px)[0]
@@ -148,6 +212,10 @@ class MergeTest:
     curve_off_widths: float  # min |c_i| / w: how far the curve (u = 0) is from either line
     one: LineFit
     two: LineFit
+    # chi-square drop from one line beside an edge to two lines (inf: not
+    # fitted): two lines that an edge explains as well are not two wires.
+    edge_delta_chi2: float = float("inf")
+    edge: LineFit | None = None
 
 
 def merge_test(
@@ -178,11 +246,17 @@ def merge_test(
     bars = width_px * np.asarray(bar_factors, float)
     one = fit_one_line(offsets_px, profile, width_px, widths, bars)
     two = fit_two_lines(offsets_px, profile, width_px, widths)
-    return _judge(one, two, noise_gray, samples_per_px, shape_tol)
+    edge = fit_line_and_edge(offsets_px, profile, width_px, widths)[0]
+    return _judge(one, two, noise_gray, samples_per_px, shape_tol, edge)
 
 
 def _judge(
-    one: LineFit, two: LineFit, noise_gray: float, samples_per_px: float, shape_tol: float
+    one: LineFit,
+    two: LineFit,
+    noise_gray: float,
+    samples_per_px: float,
+    shape_tol: float,
+    edge: LineFit | None = None,
 ) -> MergeTest:
     # The line model is only as good as the real line-spread shape (a
     # rendered or photographed wire is not exactly a blurred bar): a shape
@@ -190,6 +264,9 @@ def _judge(
     # so a strong lone wire is not "two lines" for its shape alone.
     var = max(noise_gray, 1e-9) ** 2 + (shape_tol * float(np.abs(one.amplitudes[0]))) ** 2
     delta = (one.rss - two.rss) / (var * max(samples_per_px, 1.0))
+    edge_delta = (
+        float("inf") if edge is None else (edge.rss - two.rss) / (var * max(samples_per_px, 1.0))
+    )
     a = two.amplitudes
     same_sign = np.sign(a[0]) == np.sign(a[1]) and np.sign(a[0]) == np.sign(one.amplitudes[0])
     big = max(float(np.max(np.abs(a))), 1e-12)
@@ -201,6 +278,8 @@ def _judge(
         curve_off_widths=float(np.min(np.abs(two.centres_px)) / two.width_px),
         one=one,
         two=two,
+        edge_delta_chi2=float(max(edge_delta, 0.0)),
+        edge=edge,
     )
 
 
@@ -224,8 +303,9 @@ def segment_merge_tests(
     bars = width_px * np.asarray(bar_factors, float)
     ones = fit_lines(offsets_px, profiles[ok], 1, width_px, widths, bars)
     twos = fit_lines(offsets_px, profiles[ok], 2, width_px, widths)
-    for i, one, two in zip(np.flatnonzero(ok), ones, twos, strict=True):
-        out[i] = _judge(one, two, float(noise_gray[i]), samples_per_px, shape_tol)
+    edges = fit_line_and_edge(offsets_px, profiles[ok], width_px, widths)
+    for i, one, two, edge in zip(np.flatnonzero(ok), ones, twos, edges, strict=True):
+        out[i] = _judge(one, two, float(noise_gray[i]), samples_per_px, shape_tol, edge)
     return out
 
 

@@ -308,6 +308,9 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
             # Ends whose segment runs beside a ridge (an end zone: the wire
             # over its insulator; not counted as beside, `_conductor`).
             "end_zones": choice.detail.get("end_zones"),
+            # Segments beside a ridge that is a neighbour merged with the
+            # wire there (the two-line fit puts a line on the curve; rule 3).
+            "paired_segments": choice.detail.get("paired_segments"),
             # Neighbours the station map does not resolve, fitted on the
             # two-line centres and judged by the clicks (rule 4).
             "close_rivals": choice.detail.get("close_rivals"),

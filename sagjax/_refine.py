@@ -66,6 +66,7 @@ from ._conductor import (
     curves_apart_px,
     distinct,
     line_width_m,
+    paired_segments,
     surroundings,
 )
 from ._geometry import image_curve_px, k_from_sag_ratio, sag_ratio, span_summary
@@ -1316,6 +1317,27 @@ def _surroundings(p: _Problem, fine: Maps, win: Hypothesis) -> dict:
     }
 
 
+def beside_pairs(gray: np.ndarray, st: StationReport) -> np.ndarray:
+    """Rule 3's paired segments of one hypothesis (`_conductor.
+    paired_segments`): the two-line fits, as in `_surroundings`, of the
+    segments where the station map saw a ridge beside the curve."""
+    beside = st.segments == SEG_BESIDE
+    if not beside.any():
+        return np.zeros(len(st.segments), bool)
+    u, prof, noise = segment_gray_profiles(gray, st)
+    tests = lp.segment_merge_tests(
+        u,
+        np.where(beside[:, None], prof, np.nan),
+        noise,
+        st.lsf_std_px,
+        1.0 / MERGE_STEP_PX,
+        MERGE_WIDTH_FACTORS,
+        MERGE_BAR_FACTORS,
+        MERGE_SHAPE_TOL,
+    )
+    return paired_segments(tests, np.where(beside, st.segment_offset_px, np.nan))
+
+
 def close_line_rivals(p: _Problem, win: Hypothesis, tests) -> list[dict]:
     """Rule 4's unresolved neighbours: on each side of the winner where the
     two-line fits resolve a second line in enough segments
@@ -1495,6 +1517,7 @@ def _hypotheses(p: _Problem, fine: Maps, seed, k_s: float, e_s, reach: float) ->
         )
         for h, pr in zip(hyps, profiles, strict=True)
     ]
+    hyps = [dataclasses.replace(h, paired_segments=beside_pairs(p.gray, h.stations)) for h in hyps]
     p.lap("hypotheses", t0)
     return distinct(hyps)
 

@@ -4,6 +4,8 @@ apart, and a lone wide wire, with Gaussian noise (seeded)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -115,6 +117,47 @@ def test_the_rule_calls_a_blend_between_two_lines_3_widths_apart():
     assert not merged(on_one).any()
 
 
+def test_a_line_beside_an_edge_fits_as_one():
+    # Noise-free: the line-and-edge fit recovers a line at 0.3 beside a step
+    # of 25 gray at -1.0 (the fit's grid holds both).
+    u = OFFSETS_PX
+    clean = profile(0.3, bg=(120.0, 0.0)) + 25.0 * L.edge_design(u, [-1.0], WIDTH_PX)[:, 0]
+    fit = L.fit_line_and_edge(u, clean, WIDTH_PX)[0]
+    assert fit.centres_px[0] == pytest.approx(0.3, abs=1e-9)
+    assert fit.edge_px == pytest.approx(-1.0, abs=1e-9)
+    assert fit.background == pytest.approx([120.0, 0.0, 25.0], rel=1e-6) and fit.rss < 1e-9
+
+
+# A segment's mean gray profile from a photo of the second scene family
+# (family 2, seed 19, scene #24, segment index 5; `benchmarks/families.py`):
+# a thin wire along the soft top edge of a tree line against the sky, no
+# other conductor within 16 px. Offsets from the curve -7.41 px in steps of
+# 0.5; the wire's measured line-spread std and the mean's noise.
+SKYLINE_PROFILE = dict(
+    offsets_px=-7.412435925599635 + 0.5 * np.arange(30),
+    profile=np.array(
+        [141.02, 134.43, 127.82, 121.23, 114.86, 110.14, 105.79, 103.24, 100.49, 97.49]
+        + [94.67, 93.66, 92.83, 93.69, 94.43, 93.22, 91.65, 88.69, 85.72, 84.38]
+        + [83.41, 83.87, 84.52, 85.18, 85.71, 87.79, 90.26, 93.79, 97.38, 100.79]
+    ),
+    noise_gray=3.640482973827724,
+    width_px=1.235405987599939,
+)
+
+
+def test_a_real_wire_along_a_skyline_is_not_a_blend():
+    # Two lines fit it better than one by a chi-square drop above the
+    # threshold, the curve between them: without the line-and-edge
+    # alternative the rule called it a blend and refused a right answer.
+    p = SKYLINE_PROFILE
+    t = L.merge_test(
+        p["offsets_px"], p["profile"], p["noise_gray"], p["width_px"], SAMPLES_PER_PX, **PIPELINE
+    )
+    assert t.delta_chi2 > C.MERGE_DELTA_CHI2 > t.edge_delta_chi2
+    assert not merged([t]).any()
+    assert merged([dataclasses.replace(t, edge_delta_chi2=np.inf)]).all()
+
+
 def test_a_segment_without_profile_is_skipped():
     prof = np.stack([profile(0.0), np.full(len(OFFSETS_PX), np.nan)])
     out = L.segment_merge_tests(OFFSETS_PX, prof, np.array([1.0, 1.0]), WIDTH_PX, SAMPLES_PER_PX)
@@ -222,3 +265,20 @@ def test_close_line_offsets_need_enough_segments(monkeypatch):
     assert not np.isfinite(C.close_line_offsets(tests, +1)).any()
     monkeypatch.setattr(C, "CLOSE_MIN_SEGMENTS", 2)
     assert np.flatnonzero(np.isfinite(C.close_line_offsets(tests, +1))).tolist() == [5, 6]
+
+
+def test_a_beside_ridge_is_paired_only_with_a_line_on_the_curve():
+    # The station map saw one ridge beside the curve (+u side). It is a
+    # neighbour merged with the curve's wire when the two-line fit puts a
+    # line on the curve and the other on that side: a wire on the curve with
+    # another 3 widths below (closer, at this contrast, the pair fits as one
+    # wide line and stays beside); not when the curve runs between two
+    # lines (a blend), nor when the second line is on the other side.
+    pair = trials([0.0, 3.0], amp=-30.0, seed=31, settings=PIPELINE)
+    blend = trials([-1.5, 1.5], amp=-30.0, seed=32, settings=PIPELINE)
+    ridge_below = np.full(len(pair), 1.2)
+    assert C.paired_segments(pair, ridge_below).mean() >= 0.9
+    assert not C.paired_segments(pair, -ridge_below).any()
+    assert not C.paired_segments(blend, ridge_below).any()
+    # Where the map saw no ridge beside (NaN offset) nothing is paired.
+    assert not C.paired_segments(pair, np.full(len(pair), np.nan)).any()

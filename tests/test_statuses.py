@@ -11,6 +11,7 @@ catenary through the record's ends computed by the package's own projection.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
@@ -381,10 +382,10 @@ def test_choose_on_hand_made_hypotheses():
     ch = C.choose([hyp(1.0, [1.0, 1.0]), beside_close])
     assert (ch.status, ch.reason, ch.index) == (R.AMBIGUOUS, "beside", 1)
     # A loose-pointed curve near the clicks competes unless its scatter excludes it.
-    loose_close = hyp(1.0, [0.2, 0.2], rms=0.6)
+    loose_close = hyp(1.0, [0.2, 0.2], rms=0.7)
     assert C.choose([clear, loose_close]).status != R.OK
     tight = hyp(1.0, [0.5, 0.5], rms=0.3)
-    loose_far = hyp(1.0, [0.6, 0.6], rms=0.6)
+    loose_far = hyp(1.0, [0.6, 0.6], rms=0.7)
     ch = C.choose([tight, loose_far])
     assert ch.status == R.OK and ch.index == 0
 
@@ -393,7 +394,7 @@ def test_scatter_check_reads_only_the_points_above_the_background():
     """Noise peaks that pass as wire points on a faint wire (`_refine.
     station_threshold`) spread the points without the curve being off: the
     scatter check reads the RMS of the points whose peak beats the
-    background's own (limit 0.5 line-spread widths, 0.5 px here)."""
+    background's own (limit 0.6 line-spread widths, 0.6 px here)."""
     faint = _hyp(1.0, [0.1, 0.1], rms=0.8, detected_rms=0.3)
     assert C.own_checks(faint)[:2] == (R.OK, "")
     blend = _hyp(1.0, [0.1, 0.1], rms=0.3, detected_rms=0.8)
@@ -447,3 +448,24 @@ def test_a_ridge_beside_the_end_segments_is_an_end_zone_not_a_refusal():
     note = R.end_zone_note({"end_zones": detail["end_zones"]})
     assert "end 1 and end 2" in note and "overlay" in note
     assert R.end_zone_note({}) == R.end_zone_note({"end_zones": None}) == ""
+
+
+def test_beside_segments_paired_with_a_neighbour_do_not_refuse():
+    """Rule 3: where the station map's ridge beside the curve is a neighbour
+    merged with the curve's own wire (`Hypothesis.paired_segments`, from the
+    two-line fits), the segment is not beside; unpaired ones still count."""
+    segments = [1] * 16
+    segments[5] = segments[9] = -1
+    paired = np.zeros(16, bool)
+
+    def checks(paired_at):
+        p = paired.copy()
+        p[list(paired_at)] = True
+        h = dataclasses.replace(_hyp(0.875, [0.1, 0.1], segments=segments), paired_segments=p)
+        return C.own_checks(h)
+
+    assert checks([])[:2] == (R.AMBIGUOUS, "beside")
+    status, reason, detail = checks([5])
+    assert (status, reason, detail["paired_segments"]) == (R.OK, "", [5])
+    assert checks([5, 9])[:2] == (R.OK, "")
+    assert checks([3])[:2] == (R.AMBIGUOUS, "beside")  # paired where the map saw no ridge beside
