@@ -129,10 +129,10 @@ def scene(name: str) -> tuple[np.ndarray, dict]:
     if name == "wiggle":
         # Wire points displaced from any catenary (a conductor pulled by a
         # neighbour merged at the blur scale, a curve partly on another wire):
-        # +-0.9 px over three waves, inside the on-ridge tolerance so that no
+        # +-1.05 px over three waves, inside the on-ridge tolerance so that no
         # segment reads "beside".
         t = np.linspace(0, 1, len(c))
-        wig = 0.9 * np.sin(2 * np.pi * 3 * t)
+        wig = 1.05 * np.sin(2 * np.pi * 3 * t)
         return draw([c + wig[:, None] * normals(c)]), record()
     if name == "end_off":
         # The wire attaches 3.6 click sigmas below the click at end 1 (the
