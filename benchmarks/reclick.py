@@ -67,6 +67,8 @@ def main() -> None:
         base = sagjax.measure(rec, image=gray)
         runs = [sagjax.measure(reclick(rec, rng), image=gray) for _ in range(k)]
         st = Counter(m.status for m in runs)
+        # the check behind each status, so that a flip says which boundary it crosses
+        why = Counter(f"{m.status}/{m.diagnostics.get('choice_reason', '-')}" for m in runs)
         major, count = st.most_common(1)[0]
         conf = [float(m.diagnostics.get("confidence", np.nan)) for m in runs]
         rows.append(
@@ -74,6 +76,8 @@ def main() -> None:
                 "index": i,
                 "status_as_clicked": base.status,
                 "statuses": dict(st),
+                "reasons": dict(why),
+                "reason_as_clicked": base.diagnostics.get("choice_reason"),
                 "majority": major,
                 "majority_share": count / k,
                 "stable": count / k >= STABLE_SHARE,
@@ -104,12 +108,13 @@ def main() -> None:
         f"the time | >= {100 * CLAIM_SCENES:.0f} % | {100 * share:.1f} % ({stable}/{len(rows)}) "
         f"| **{verdict}** |",
         "",
-        "| scene | as clicked | re-click statuses | majority share | confidence range |",
-        "|---|---|---|---|---|",
+        "| scene | as clicked | re-click statuses | status/check | majority share "
+        "| confidence range |",
+        "|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['index']} | {r['status_as_clicked']} | {r['statuses']} | "
+            f"| {r['index']} | {r['status_as_clicked']} | {r['statuses']} | {r['reasons']} | "
             f"{r['majority_share']:.2f} | {r['confidence_min']:.2f}-{r['confidence_max']:.2f} |"
         )
     write_results(
