@@ -16,6 +16,10 @@ clicked ends can. The rule, in order:
    Its log-odds against the best is half the chi-square difference; a
    hypothesis within `CLICK_MARGIN` of the best cannot be excluded, so two or
    more such distinct curves are `ambiguous` (each candidate's sag is kept).
+   A curve that fails its own checks (rule 3) does not lead over one that
+   passes them within `CLICK_MARGIN`: the passing one leads, and the failing
+   one is its rival unless its looser wire points exclude it
+   (`scatter_log_odds`).
    A fainter curve (seen along `FAINTER_SUPPORT` to `MIN_SUPPORT` of its
    length, beside a wire in at most `MAX_BESIDE_SEGMENTS` segments) that fits
    the clicks better than the winner also makes the answer ambiguous: the
@@ -428,6 +432,18 @@ def choose(hyps: list[Hypothesis]) -> Choice:
         status, reason, detail = checks[i]
         return Choice(i, status, reason, 0.0, [], detail)
     best = int(comp[np.argmin(chi2[comp])])
+    # A curve that fails its own checks does not win over one that passes
+    # them when the clicks cannot tell the two apart: the passing one leads
+    # and the failing one competes against it (excluded only by the clicks
+    # or by its looser wire points, below). Otherwise a clean wire through the
+    # clicks was refused as "beside" whenever a curve on clutter fitted the
+    # clicks a little better, and which of the two led flipped with a 1 px
+    # re-click (family 2 seed 7 #2, #3: log-odds 0.15-0.25).
+    passing = [int(j) for j in comp if wire_like[j]]
+    if not wire_like[best] and passing:
+        lead = min(passing, key=lambda j: chi2[j])
+        if 0.5 * (chi2[lead] - chi2[best]) < CLICK_MARGIN:
+            best = lead
     win = hyps[best]
     log_odds = 0.5 * (chi2 - chi2[best])
     # A competitor is excluded by the clicks, or (when its own wire points

@@ -377,9 +377,14 @@ def test_choose_on_hand_made_hypotheses():
     assert C.choose([near_clicks, hyp(0.5, [0.9, 0.9])]).status == R.OK
     assert C.choose([near_clicks, hyp(0.5, [0.3, 0.3], beside=2)]).status == R.OK
     # A curve on a wire but beside a ridge in two segments still competes: if
-    # the clicks prefer it, the answer is its refusal, not the other wire.
+    # the clicks prefer it, the answer is not the other wire. Within
+    # CLICK_MARGIN of a curve that passes its checks, the passing one leads
+    # and the beside curve is its rival; beyond it, the beside curve leads
+    # and is refused.
     beside_close = hyp(0.75, [0.1, 0.1], beside=2)
     ch = C.choose([hyp(1.0, [1.0, 1.0]), beside_close])
+    assert (ch.status, ch.reason, ch.index, ch.competitors) == (R.AMBIGUOUS, "rival", 0, [1])
+    ch = C.choose([hyp(1.0, [1.6, 1.6]), beside_close])
     assert (ch.status, ch.reason, ch.index) == (R.AMBIGUOUS, "beside", 1)
     # A loose-pointed curve near the clicks competes unless its scatter excludes it.
     loose_close = hyp(1.0, [0.2, 0.2], rms=0.7)
@@ -388,6 +393,23 @@ def test_choose_on_hand_made_hypotheses():
     loose_far = hyp(1.0, [0.6, 0.6], rms=0.7)
     ch = C.choose([tight, loose_far])
     assert ch.status == R.OK and ch.index == 0
+
+
+def test_a_clean_wire_leads_over_a_beside_curve_the_clicks_cannot_exclude():
+    """A curve beside a ridge in five segments (clutter) that fits the clicks
+    a little better (log-odds 0.2) than a wire on its ridge in all 16 must not
+    lead and refuse the answer as "beside": the wire leads and the beside
+    curve, its wire points 3x looser, is excluded by them (family 2 seed 7
+    #2 and #3 flipped ok <-> ambiguous with 1 px re-clicks). With wire points
+    as tight as the wire's it stays a rival."""
+    wire = _hyp(1.0, [0.55, 0.55], rms=0.2)
+    clutter = _hyp(0.69, [0.1, 0.1], beside=5, rms=0.6)
+    assert C.own_checks(clutter)[1] == "beside" and wire.click_chi2 > clutter.click_chi2
+    ch = C.choose([clutter, wire])
+    assert (ch.status, ch.index) == (R.OK, 1)
+    tight = _hyp(0.69, [0.1, 0.1], beside=5, rms=0.2)
+    ch = C.choose([tight, wire])
+    assert (ch.status, ch.reason, ch.index) == (R.AMBIGUOUS, "rival", 1)
 
 
 def test_scatter_check_reads_only_the_points_above_the_background():
