@@ -21,9 +21,11 @@ clicked ends can. The rule, in order:
    one is its rival unless its looser wire points exclude it
    (`scatter_log_odds`).
    A fainter curve (seen along `FAINTER_SUPPORT` to `MIN_SUPPORT` of its
-   length, beside a wire in at most `MAX_BESIDE_SEGMENTS` segments) that fits
-   the clicks better than the winner also makes the answer ambiguous: the
-   winner may be a stronger neighbour and the faint curve the clicked wire.
+   length, beside a wire in at most `MAX_BESIDE_SEGMENTS` segments; or from
+   `NO_EVIDENCE_SUPPORT` on, with tight wire points of its own away from the
+   winner: `shows_own_wire`) that fits the clicks better than the winner also
+   makes the answer ambiguous: the winner may be a stronger neighbour or a
+   skyline, and the faint curve the clicked wire.
 3. **The winner's own checks**, in units of the wire's line-spread std
    measured in the photo (blur, wire width and defocus together) rather than
    absolute pixels: at most one isolated segment where the curve runs beside
@@ -95,6 +97,20 @@ NO_EVIDENCE_SUPPORT = 0.2
 # along 50 % and beside a ridge in one segment, fitted the exact clicks better
 # by a log-odds of 1.65).
 FAINTER_SUPPORT = 0.4
+# Below it (down to NO_EVIDENCE_SUPPORT), a curve that the clicks prefer
+# doubts the winner only if it shows a wire of its own (`shows_own_wire`): at
+# least FAINT_MIN_POINTS detected wire points (`StationReport.detected`)
+# farther than FAINT_FAR_WIDTHS line-spread stds from the winner's curve (not
+# the winner's ridge, nor the ends, where every curve through the clicks
+# meets the wire), lying within FAINT_TIGHT of the RMS that noise peaks give
+# over the wire-point window (uniform over +-WIRE_POINT_WINDOW_PX). Family 1
+# seed 20 #32: the true wire, on a ridge in 4 of 16 segments, 19 such points
+# at 0.37 px RMS, lost to a curve on the skyline through the same clicks
+# (+8.3 % ok); that scene's curves on noise had 0.56-0.88 px. Stated, not tuned.
+FAINT_MIN_POINTS = 10
+FAINT_FAR_WIDTHS = 2.0
+FAINT_TIGHT = 0.5
+WIRE_POINT_WINDOW_PX = 1.5  # |offset| a station's ridge may have to support the curve (`_refine.analyse_stations`)
 # Log-odds (natural) by which the clicks must prefer the winner over any other
 # wire-like curve: e^2 ~ 7 : 1. Chosen on the first scene family (seed 0).
 CLICK_MARGIN = 2.0
@@ -415,6 +431,22 @@ def scatter_log_odds(h: Hypothesis, ref: Hypothesis) -> float:
     return float(len(h.stations.segments) * np.log(max(s_h / s_r, 1e-9)))
 
 
+def shows_own_wire(h: Hypothesis, win: Hypothesis) -> bool:
+    """h's detected wire points away from the winner's curve lie tightly on
+    h's curve: a wire of its own, not noise peaks (see FAINT_MIN_POINTS)."""
+    st = h.stations
+    det = st.detected & np.isfinite(st.offsets_px)
+    if det.sum() < FAINT_MIN_POINTS:
+        return False
+    gap = st.points_px[det][:, None, :] - np.asarray(win.curve_px)[None, :, :]
+    dist_px = np.sqrt(np.min(np.sum(gap**2, axis=-1), axis=1))
+    off = st.offsets_px[det][dist_px > FAINT_FAR_WIDTHS * win.stations.lsf_std_px]
+    if len(off) < FAINT_MIN_POINTS:
+        return False
+    noise_rms_px = WIRE_POINT_WINDOW_PX / np.sqrt(3.0)
+    return bool(np.sqrt(np.mean(off**2)) <= FAINT_TIGHT * noise_rms_px)
+
+
 def choose(hyps: list[Hypothesis]) -> Choice:
     """Apply the module's rule to distinct hypotheses (see `distinct`)."""
     if not hyps:
@@ -462,9 +494,17 @@ def choose(hyps: list[Hypothesis]) -> Choice:
         int(j)
         for j in range(len(hyps))
         if j != best
-        and FAINTER_SUPPORT <= support[j] < MIN_SUPPORT
         and log_odds[j] < 0.0  # the clicks prefer it
-        and np.sum(hyps[j].stations.segments == -1) <= MAX_BESIDE_SEGMENTS
+        and (
+            (
+                FAINTER_SUPPORT <= support[j] < MIN_SUPPORT
+                and np.sum(hyps[j].stations.segments == -1) <= MAX_BESIDE_SEGMENTS
+            )
+            or (
+                NO_EVIDENCE_SUPPORT <= support[j] < FAINTER_SUPPORT
+                and shows_own_wire(hyps[j], win)
+            )
+        )
     ]
     status, reason, detail = checks[best]
     detail["log_odds"] = log_odds.tolist()

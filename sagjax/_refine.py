@@ -60,6 +60,7 @@ from ._conductor import (
     MERGE_DELTA_CHI2,
     MERGE_MIN_SHARE,
     MIN_SUPPORT,
+    WIRE_POINT_WINDOW_PX,
     Hypothesis,
     choose,
     close_line_offsets,
@@ -686,7 +687,7 @@ def analyse_stations(
     # veto it: which of two parallel ridges is the wire is decided between
     # hypotheses (`_conductor.choose`), not per station.
     inner = (peak >= yl) & (peak >= yr) & (np.abs(offs[j]) < 2.0 - 1e-9)
-    supported = (snr >= snr_min) & inner & (np.abs(off) <= 1.5)
+    supported = (snr >= snr_min) & inner & (np.abs(off) <= WIRE_POINT_WINDOW_PX)
     off = np.where(supported, off, np.nan)
     rms = float(np.sqrt(np.nanmean(off**2))) if supported.any() else float("nan")
     detected = supported & (peak > station_threshold(offs, prof))

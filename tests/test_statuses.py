@@ -333,8 +333,14 @@ def test_the_right_one_of_three_conductors_by_the_clicks():
 class _Stations:
     """The StationReport fields `_conductor.choose` reads, made by hand."""
 
-    def __init__(self, support, rms=0.3, beside=0, detected_rms=None, segments=None):
+    def __init__(
+        self, support, rms=0.3, beside=0, detected_rms=None, segments=None, points_px=None, offsets_px=None
+    ):
         self.support_fraction = support
+        # Wire points (`shows_own_wire`): none unless given.
+        self.points_px = np.zeros((0, 2)) if points_px is None else np.asarray(points_px, float)
+        self.offsets_px = np.zeros(0) if offsets_px is None else np.asarray(offsets_px, float)
+        self.detected = np.isfinite(self.offsets_px)
         self.residual_rms_px = rms
         self.detected_rms_px = rms if detected_rms is None else detected_rms
         self.lsf_std_px = 1.0
@@ -410,6 +416,31 @@ def test_a_clean_wire_leads_over_a_beside_curve_the_clicks_cannot_exclude():
     tight = _hyp(0.69, [0.1, 0.1], beside=5, rms=0.2)
     ch = C.choose([tight, wire])
     assert (ch.status, ch.reason, ch.index) == (R.AMBIGUOUS, "rival", 1)
+
+
+def test_a_faint_wire_seen_in_a_quarter_of_the_segments_doubts_the_winner():
+    """A curve on a ridge in only 4 of 16 segments, that the clicks prefer,
+    makes the answer `fainter_rival` when its detected wire points, away from
+    the winner's curve, lie tightly on it (a faint wire of its own: family 1
+    seed 20 #32, +8.3 % ok on a skyline before); not when they spread over the
+    wire-point window as noise peaks do, nor when they lie on the winner's
+    ridge."""
+    rng = np.random.default_rng(0)
+    x = np.linspace(0.0, 100.0, 20)
+    winner = dataclasses.replace(
+        _hyp(0.75, [0.8, 0.8]), curve_px=np.stack([np.linspace(0, 100, 201), np.zeros(201)], 1)
+    )
+
+    def faint(y_px, offsets):
+        return _hyp(0.25, [0.1, 0.1], points_px=np.stack([x, np.full(20, y_px)], 1), offsets_px=offsets)
+
+    tight = rng.normal(0.0, 0.2, 20)
+    spread = rng.uniform(-1.5, 1.5, 20)
+    assert C.choose([winner, faint(8.0, tight)]).reason == "fainter_rival"
+    assert C.choose([winner, faint(8.0, spread)]).status == R.OK
+    assert C.choose([winner, faint(1.0, tight)]).status == R.OK  # the winner's own ridge
+    few = np.where(np.arange(20) < 8, tight, np.nan)
+    assert C.choose([winner, faint(8.0, few)]).status == R.OK  # 8 points: too few
 
 
 def test_scatter_check_reads_only_the_points_above_the_background():
