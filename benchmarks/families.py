@@ -53,6 +53,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import broad_set as bs  # noqa: E402  (shared geometry, diagnosis and picture helpers)
 from _common import RESULTS, scalars, write_results  # noqa: E402
+from paper_tables import library_line, library_state  # noqa: E402
 
 import sagjax  # noqa: E402
 from sagjax import synth  # noqa: E402
@@ -494,7 +495,10 @@ def main(argv=None) -> int:
     fail_dir.mkdir(parents=True, exist_ok=True)
     for old in fail_dir.glob("*.png"):  # pictures of an earlier run would mislead
         old.unlink()
-    fingerprint = sources_hash()
+    # Which code the numbers belong to, taken when the run starts: a run from
+    # a worktree with uncommitted changes says so (session 13 stored such
+    # runs as the landed code's).
+    fingerprint = sources_hash() | library_state()
     t_all = time.perf_counter()
     rows = []
     for fam in families:
@@ -531,7 +535,7 @@ def main(argv=None) -> int:
             )
             + "; photo decoded from the rendered JPEG; `measure(record, image=gray)` at its defaults "
             f"(refine, catenary, uncertainty none). Wall time {wall / 60:.1f} min. sagjax sources sha256 "
-            f"{fingerprint['sagjax_sources_sha256']} (every .py under sagjax/).",
+            f"{fingerprint['sagjax_sources_sha256']} (every .py under sagjax/), {library_line(fingerprint)}.",
             "",
             f"Right = curve RMS to the true centreline <= {RMS_OK_PX:g} px; ok on a wrong curve = status ok "
             f"and RMS > {RMS_OK_PX:g} px (second column: > {HALF_FWHM:g} blur FWHM of the scene); refused but "
