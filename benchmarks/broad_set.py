@@ -335,7 +335,12 @@ def method_row(m, truth: dict, truth_px: np.ndarray) -> dict:
     dg = m.diagnostics
     cand = dg.get("candidate_sag_m")
     cand = None if cand is None or not np.isfinite(cand) else float(cand)
-    err = None if cand is None else 100.0 * (cand / truth["sag_m"] - 1.0)
+    # The error of the number a user gets: an ok answer's reported sag
+    # (`Measurement.sag_m`, after the joint refit of the points, ranges and
+    # camera in `_uncertainty`, which can move it by a few tenths of a per
+    # cent from the image fit's); a refused one's candidate.
+    reported = cand if m.sag_m is None else float(m.sag_m)
+    err = None if reported is None else 100.0 * (reported / truth["sag_m"] - 1.0)
     rms = curve_rms(m.curve_px, truth_px)
     return {
         **grid_at_truth(dg.get("profile"), truth["sag_ratio"]),
@@ -344,6 +349,7 @@ def method_row(m, truth: dict, truth_px: np.ndarray) -> dict:
         "sag_m": m.sag_m,
         "candidate_sag_m": cand,
         "sag_error_pct": err,
+        "candidate_error_pct": None if cand is None else 100.0 * (cand / truth["sag_m"] - 1.0),
         "curve_rms_px": rms["rms_px"],
         "curve_rms_trimmed_px": rms["rms_trimmed_px"],
         "curve_max_px": rms["max_px"],

@@ -181,6 +181,7 @@ def run_scene(family: int, i: int, spec, set_seed: int, noisy: bool, fail_dir: P
         "true_sag_m": truth["sag_m"],
         "candidate_sag_m": row["candidate_sag_m"],
         "sag_error_pct": row["sag_error_pct"],
+        "candidate_error_pct": row["candidate_error_pct"],
         "curve_rms_px": rms,
         "curve_rms_trimmed_px": row["curve_rms_trimmed_px"],
         "curve_max_px": row["curve_max_px"],
@@ -537,6 +538,8 @@ def main(argv=None) -> int:
             f"(refine, catenary, uncertainty none). Wall time {wall / 60:.1f} min. sagjax sources sha256 "
             f"{fingerprint['sagjax_sources_sha256']} (every .py under sagjax/), {library_line(fingerprint)}.",
             "",
+            "Sag error: of the sag an ok answer reports (`Measurement.sag_m`, after the joint refit), "
+            "of the candidate's for a refused one (the image fit's alone: `candidate_error_pct`). ",
             f"Right = curve RMS to the true centreline <= {RMS_OK_PX:g} px; ok on a wrong curve = status ok "
             f"and RMS > {RMS_OK_PX:g} px (second column: > {HALF_FWHM:g} blur FWHM of the scene); refused but "
             "right = not ok, candidate curve within 1 px RMS (a lost answer).",
