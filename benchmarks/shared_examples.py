@@ -36,7 +36,7 @@ def main() -> None:
     cases.append(a.examples / "real-photo" / "record.json")
     rows, lines = [], []
     lines += [
-        "| case | status | reason | sag (candidate) | true sag | error | curve RMS to truth | "
+        "| case | status | reason | sag (ok: reported; else candidate) | true sag | error | curve RMS to truth | "
         "confidence | candidates (sag, end chi2, support) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
@@ -55,9 +55,10 @@ def main() -> None:
         m = sagjax.measure(path)
         d = m.diagnostics
         cand = d["candidate_sag_m"]
+        reported = cand if m.sag_m is None else m.sag_m  # what an ok answer says
         err = rms = None
         if truth:
-            err = 100 * (cand / truth["sag_m"] - 1)
+            err = 100 * (reported / truth["sag_m"] - 1)
             rms = curves_apart_px(np.asarray(truth["centerline_px"]), m.curve_px)
         sagjax.plot.overlay(m, load_record(path), pics / f"{name}.png")
         hyp = "; ".join(
@@ -71,6 +72,7 @@ def main() -> None:
                 "reason": d.get("choice_reason"),
                 "message": m.message,
                 "candidate_sag_m": cand,
+                "sag_m": m.sag_m,
                 "true_sag_m": truth["sag_m"] if truth else None,
                 "sag_error_pct": err,
                 "curve_rms_px": rms,
@@ -85,7 +87,7 @@ def main() -> None:
             return "-" if v is None else format(v, s)
 
         lines.append(
-            f"| {name} | {m.status} | {d.get('choice_reason') or '-'} | {cand:.3f} m | "
+            f"| {name} | {m.status} | {d.get('choice_reason') or '-'} | {reported:.3f} m | "
             f"{f(truth and truth['sag_m'], '.3f')} | {f(err, '+.2f')} % | {f(rms, '.2f')} px | "
             f"{d.get('confidence', float('nan')):.2f} | {hyp} |"
         )
