@@ -481,10 +481,7 @@ def choose(hyps: list[Hypothesis]) -> Choice:
     # A competitor is excluded by the clicks, or (when its own wire points
     # are loose and the winner's are not) by the evidence.
     excl = {
-        int(j): max(
-            log_odds[j],
-            scatter_log_odds(hyps[j], win) if not wire_like[j] and wire_like[best] else 0.0,
-        )
+        int(j): max(log_odds[j], scatter_log_odds(hyps[j], win) if wire_like[best] else 0.0)
         for j in comp
         if j != best
     }
