@@ -14,12 +14,15 @@ clicked ends can. The rule, in order:
    along its wire): where the wires touch, the catenary through the clicked
    ends is what tells them apart.
    Its log-odds against the best is half the chi-square difference; a
-   hypothesis within `CLICK_MARGIN` of the best cannot be excluded, so two or
-   more such distinct curves are `ambiguous` (each candidate's sag is kept).
-   A curve that fails its own checks (rule 3) does not lead over one that
-   passes them within `CLICK_MARGIN`: the passing one leads, and the failing
-   one is its rival unless its looser wire points exclude it
-   (`scatter_log_odds`).
+   hypothesis within `CLICK_MARGIN` of the best cannot be excluded by them;
+   where the winner passes its own checks, a competitor whose wire points
+   lie looser about its curve than the winner's do about its own is
+   excluded by them as well (`scatter_log_odds`, the same margin: a curve
+   partly on a neighbour passes the checks too). Two or more distinct curves
+   left are `ambiguous` (each candidate's sag is kept). A curve that fails
+   its own checks (rule 3) does not lead over one that passes them within
+   `CLICK_MARGIN`: the passing one leads, and the failing one competes
+   against it.
    A fainter curve (seen along `FAINTER_SUPPORT` to `MIN_SUPPORT` of its
    length, beside a wire in at most `MAX_BESIDE_SEGMENTS` segments; or from
    `NO_EVIDENCE_SUPPORT` on, with tight wire points of its own away from the
@@ -478,8 +481,9 @@ def choose(hyps: list[Hypothesis]) -> Choice:
             best = lead
     win = hyps[best]
     log_odds = 0.5 * (chi2 - chi2[best])
-    # A competitor is excluded by the clicks, or (when its own wire points
-    # are loose and the winner's are not) by the evidence.
+    # A competitor is excluded by the clicks, or by its looser wire points
+    # when the winner passes its own checks: a curve partly on a neighbour
+    # passes the checks too (T3s1v4), and only its points tell it apart.
     excl = {
         int(j): max(log_odds[j], scatter_log_odds(hyps[j], win) if wire_like[best] else 0.0)
         for j in comp

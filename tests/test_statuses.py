@@ -418,6 +418,22 @@ def test_a_clean_wire_leads_over_a_beside_curve_the_clicks_cannot_exclude():
     assert (ch.status, ch.reason, ch.index) == (R.AMBIGUOUS, "rival", 1)
 
 
+def test_looser_wire_points_exclude_a_rival_that_passes_its_checks():
+    """Two curves on a wire along their length, through the clicks about as
+    well (log-odds 0.5): the one whose wire points lie 0.5 px RMS from it
+    against the winner's 0.3 is a curve partly on a neighbour, not a second
+    conductor (16 ln(0.5/0.3) = 8 > CLICK_MARGIN), so the winner is ok; one
+    nearly as tight (0.32 px) stays a rival."""
+    win = _hyp(1.0, [0.5, 0.5], rms=0.3)
+    loose = _hyp(1.0, [0.5, 0.5], [0.87, 0.87], rms=0.5)
+    assert C.own_checks(loose)[:2] == (R.OK, "")
+    ch = C.choose([win, loose])
+    assert (ch.status, ch.index) == (R.OK, 0)
+    close = _hyp(1.0, [0.5, 0.5], [0.87, 0.87], rms=0.32)
+    ch = C.choose([win, close])
+    assert (ch.status, ch.reason) == (R.AMBIGUOUS, "rival")
+
+
 def test_a_faint_wire_seen_in_a_quarter_of_the_segments_doubts_the_winner():
     """A curve on a ridge in only 4 of 16 segments, that the clicks prefer,
     makes the answer `fainter_rival` when its detected wire points, away from
