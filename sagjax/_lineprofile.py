@@ -263,10 +263,9 @@ def _judge(
     # error of `shape_tol` of the line's contrast per sample counts as noise,
     # so a strong lone wire is not "two lines" for its shape alone.
     var = max(noise_gray, 1e-9) ** 2 + (shape_tol * float(np.abs(one.amplitudes[0]))) ** 2
-    delta = (one.rss - two.rss) / (var * max(samples_per_px, 1.0))
-    edge_delta = (
-        float("inf") if edge is None else (edge.rss - two.rss) / (var * max(samples_per_px, 1.0))
-    )
+    chi2_unit = var * max(samples_per_px, 1.0)
+    delta = (one.rss - two.rss) / chi2_unit
+    edge_delta = float("inf") if edge is None else (edge.rss - two.rss) / chi2_unit
     a = two.amplitudes
     same_sign = np.sign(a[0]) == np.sign(a[1]) and np.sign(a[0]) == np.sign(one.amplitudes[0])
     big = max(float(np.max(np.abs(a))), 1e-12)
@@ -292,9 +291,12 @@ def segment_merge_tests(
     width_factors=None,
     bar_factors=(0.0,),
     shape_tol: float = 0.0,
+    with_edge: bool = True,
 ) -> list[MergeTest | None]:
     """`merge_test` on each segment's mean profile (rows of `profiles`);
-    None where a segment has no profile."""
+    None where a segment has no profile. `with_edge=False` skips the
+    line-beside-an-edge fit (the costliest of the three; `edge_delta_chi2`
+    is then inf) for callers that read only the one- and two-line fits."""
     ok = np.all(np.isfinite(profiles), axis=1) & np.isfinite(noise_gray) & (noise_gray > 0)
     out: list[MergeTest | None] = [None] * len(profiles)
     if not ok.any():
@@ -303,7 +305,11 @@ def segment_merge_tests(
     bars = width_px * np.asarray(bar_factors, float)
     ones = fit_lines(offsets_px, profiles[ok], 1, width_px, widths, bars)
     twos = fit_lines(offsets_px, profiles[ok], 2, width_px, widths)
-    edges = fit_line_and_edge(offsets_px, profiles[ok], width_px, widths)
+    edges = (
+        fit_line_and_edge(offsets_px, profiles[ok], width_px, widths)
+        if with_edge
+        else [None] * len(ones)
+    )
     for i, one, two, edge in zip(np.flatnonzero(ok), ones, twos, edges, strict=True):
         out[i] = _judge(one, two, float(noise_gray[i]), samples_per_px, shape_tol, edge)
     return out

@@ -1273,6 +1273,23 @@ MERGE_BAR_FACTORS = np.arange(0.0, 3.51, 0.5)
 MERGE_SHAPE_TOL = 0.05  # line-shape model error per sample, share of the line's contrast
 
 
+def _merge_tests(u, prof, noise, lsf_std_px: float, with_edge: bool = True):
+    """Rule 4's per-segment one-vs-two-line tests of gray profiles across a
+    curve, at the module's widths, bars and shape tolerance
+    (`_lineprofile.segment_merge_tests`)."""
+    return lp.segment_merge_tests(
+        u,
+        prof,
+        noise,
+        lsf_std_px,
+        1.0 / MERGE_STEP_PX,
+        MERGE_WIDTH_FACTORS,
+        MERGE_BAR_FACTORS,
+        MERGE_SHAPE_TOL,
+        with_edge=with_edge,
+    )
+
+
 def _surroundings(p: _Problem, fine: Maps, win: Hypothesis) -> dict:
     """Step 6's evidence: per-segment one-vs-two-line tests of the gray
     profile across the winner (blur widths from 0.4 to 1.5 times the
@@ -1282,16 +1299,7 @@ def _surroundings(p: _Problem, fine: Maps, win: Hypothesis) -> dict:
     from it."""
     st = win.stations
     u, prof, noise = segment_gray_profiles(p.gray, st)
-    tests = lp.segment_merge_tests(
-        u,
-        prof,
-        noise,
-        st.lsf_std_px,
-        1.0 / MERGE_STEP_PX,
-        MERGE_WIDTH_FACTORS,
-        MERGE_BAR_FACTORS,
-        MERGE_SHAPE_TOL,
-    )
+    tests = _merge_tests(u, prof, noise, st.lsf_std_px)
     w = st.lsf_std_px
     centres, centre_std = lp.wire_centre_offsets(
         u,
@@ -1326,16 +1334,9 @@ def beside_pairs(gray: np.ndarray, st: StationReport) -> np.ndarray:
     if not beside.any():
         return np.zeros(len(st.segments), bool)
     u, prof, noise = segment_gray_profiles(gray, st)
-    tests = lp.segment_merge_tests(
-        u,
-        np.where(beside[:, None], prof, np.nan),
-        noise,
-        st.lsf_std_px,
-        1.0 / MERGE_STEP_PX,
-        MERGE_WIDTH_FACTORS,
-        MERGE_BAR_FACTORS,
-        MERGE_SHAPE_TOL,
-    )
+    # The pairing reads only the one- and two-line fits, not the edge's.
+    beside_prof = np.where(beside[:, None], prof, np.nan)
+    tests = _merge_tests(u, beside_prof, noise, st.lsf_std_px, with_edge=False)
     return paired_segments(tests, np.where(beside, st.segment_offset_px, np.nan))
 
 
