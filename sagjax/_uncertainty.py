@@ -635,7 +635,7 @@ def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None
         return replace(
             res,
             sag_m=sag,
-            message=f"sag {sag:.4g} m ({res.model}, refined{_confidence(res)})",
+            message=f"sag {sag:.4g} m ({res.model}, refined{_confidence(res)}){R.end_zone_note(res.diagnostics)}",
             diagnostics=diagnostics,
         )
     unc = {

@@ -323,3 +323,27 @@ def test_an_end_zone_does_not_drag_the_curve_or_the_interval(seed):
     assert curve_rms_px(middle, np.asarray(m.curve_px)) < 0.15 * t["lsf_fwhm_px"]
     lo, hi = m.uncertainty["linear"]["interval_95_m"]
     assert lo <= t["sag_m"] <= hi
+    for end in m.diagnostics["end_zones"] or []:
+        assert f"end {end}" in m.message and "overlay" in m.message, m.message
+
+
+def test_an_end_zone_is_named_in_the_message_without_an_interval_too():
+    """`uncertainty="none"` (the library's default) gives the same end-zone
+    note as the linear and MCMC messages: the ok answer says where to look."""
+    from sagjax import synth
+
+    spec = synth.with_image_scale(
+        synth.SceneSpec(
+            n_neighbour_phases=0,
+            n_crossing_lines=0,
+            n_buildings=1,
+            n_trees=2,
+            end_zone_m=(4.0, 4.0),
+            end_zone_rise_m=0.5,
+        ),
+        0.35,
+    )
+    scene = synth.render(spec, seed=1)
+    m = sagjax.measure(dict(scene.record, image="x.jpg"), image=decode(scene))
+    assert m.status == "ok" and m.diagnostics["end_zones"] == [2], m.message
+    assert "next to end 2 the wire runs beside the curve" in m.message, m.message
