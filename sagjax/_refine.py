@@ -712,19 +712,22 @@ def analyse_stations(
     )
 
 
-def wire_profile(gray: np.ndarray, stations: StationReport) -> tuple[float, float]:
-    """(std, asymmetry) of the wire's line-spread function in the photo itself:
-    the mean gray-level profile across the supported stations, each centred
-    on its sub-pixel peak. The std (px) comes from the half-width at half
-    depth (robust to a neighbour beyond ~2 std): blur, wire width and defocus
-    together, the unit of the refusal thresholds. The asymmetry is
-    |w_left - w_right| / (w_left + w_right) of the two half-widths: ~0 for a
-    lone wire, large where another conductor merges with it on one side at
-    the blur scale (the peak then sits between two wires, or on the flank of
-    the pair). NaNs with fewer than 10 wire points."""
+def wire_profile(gray: np.ndarray, stations: StationReport) -> tuple[float, float, float]:
+    """(std, asymmetry, contrast) of the wire's line-spread function in the
+    photo itself: the mean gray-level profile across the supported stations,
+    each centred on its sub-pixel peak. The std (px) comes from the
+    half-width at half depth (robust to a neighbour beyond ~2 std): blur,
+    wire width and defocus together, the unit of the refusal thresholds. The
+    asymmetry is |w_left - w_right| / (w_left + w_right) of the two
+    half-widths: ~0 for a lone wire, large where another conductor merges
+    with it on one side at the blur scale (the peak then sits between two
+    wires, or on the flank of the pair). The contrast (gray levels) is the
+    profile's centre minus its median beyond 4.5 px: negative for a dark
+    wire on sky, positive for a bright one (the ridge map sees both). NaNs
+    with fewer than 10 wire points."""
     ok = stations.supported & np.isfinite(stations.offsets_px)
     if ok.sum() < 10:
-        return float("nan"), float("nan")
+        return float("nan"), float("nan"), float("nan")
     u = np.arange(-6.0, 6.0 + 1e-9, 0.25)
     centre = stations.points_px[ok] + stations.offsets_px[ok, None] * stations.normals[ok]
     q = centre[:, None, :] + u[None, :, None] * stations.normals[ok][:, None, :]
@@ -734,14 +737,33 @@ def wire_profile(gray: np.ndarray, stations: StationReport) -> tuple[float, floa
     base = float(np.median(prof[np.abs(u) >= 4.5]))
     i0 = int(np.argmin(np.abs(u)))
     dip = prof - base
+    contrast = float(dip[i0])
     if dip[i0] < 0:  # dark wire: measure the depth
         dip = -dip
     i = i0 + int(np.argmax(dip[i0 - 2 : i0 + 3])) - 2
     hw = _half_widths(u, dip, i, 0.0)
     if hw is None:
-        return float("nan"), float("nan")
+        return float("nan"), float("nan"), contrast
     left, right = hw
-    return float((left + right) / 2 / 1.1774), float(abs(left - right) / max(left + right, 1e-9))
+    return (
+        float((left + right) / 2 / 1.1774),
+        float(abs(left - right) / max(left + right, 1e-9)),
+        contrast,
+    )
+
+
+def thresholds_unit_px(profiles) -> float:
+    """The line-spread std (px) the checks are measured in, from the
+    (std, asymmetry, contrast) `wire_profile`s of the on-wire hypotheses:
+    the narrowest among those of the polarity (dark or bright) of the one
+    with the largest |contrast|, clipped to 0.5-8 px; DEFAULT_WIDTH_PX
+    where none was measured."""
+    good = [pr for pr in profiles if np.isfinite(pr[0]) and np.isfinite(pr[2])]
+    if not good:
+        return DEFAULT_WIDTH_PX
+    sign = np.sign(max(good, key=lambda pr: abs(pr[2]))[2])
+    widths = [pr[0] for pr in good if np.sign(pr[2]) == sign]
+    return float(np.clip(min(widths), 0.5, 8.0))
 
 
 def segment_snr(maps: Maps, curve_px: np.ndarray, reach_px: float, image_shape=None) -> np.ndarray:
@@ -1504,13 +1526,16 @@ def _hypotheses(p: _Problem, fine: Maps, seed, k_s: float, e_s, reach: float) ->
     # The thresholds' unit: the narrowest wire profile among the hypotheses
     # that lie on a ridge along most of their length (a curve between two
     # merged wires sees both, and only ever a wider one; a curve on noise
-    # "finds" a narrow dip, so it has no say).
+    # "finds" a narrow dip, so it has no say), of the polarity of the one
+    # with the most contrast: the gap between two bright wires is a narrow
+    # dark "line" to the ridge map, as is the sky between two dark ones
+    # (family 2 seed 21 #85: a gap 0.55 px wide set the unit for wires of
+    # std 1.2 px, the true wire's points then scattered by "2 units" and a
+    # curve along the gap was ok, 2.9 px off).
     best_support = max(h.stations.support_fraction for h in hyps)
     on_wire = [h.stations.support_fraction >= min(MIN_SUPPORT, best_support) for h in hyps]
-    profiles = [wire_profile(p.gray, h.stations) for h in hyps]  # (std, asymmetry)
-    widths = [pr[0] for pr, on in zip(profiles, on_wire, strict=True) if on]
-    widths = [w for w in widths if np.isfinite(w)]
-    lsf = float(np.clip(min(widths), 0.5, 8.0)) if widths else DEFAULT_WIDTH_PX
+    profiles = [wire_profile(p.gray, h.stations) for h in hyps]  # (std, asymmetry, contrast)
+    lsf = thresholds_unit_px([pr for pr, on in zip(profiles, on_wire, strict=True) if on])
     hyps = [
         dataclasses.replace(
             h,
