@@ -538,3 +538,21 @@ def test_beside_segments_paired_with_a_neighbour_do_not_refuse():
     assert (status, reason, detail["paired_segments"]) == (R.OK, "", [5])
     assert checks([5, 9])[:2] == (R.OK, "")
     assert checks([3])[:2] == (R.AMBIGUOUS, "beside")  # paired where the map saw no ridge beside
+
+
+def test_the_thresholds_unit_comes_from_wires_of_one_polarity():
+    """The gap between two bright wires is a narrow dark "line" to the ridge
+    map (family 2 seed 21 #85: 0.55 px wide between wires of std 1.0-1.2
+    px). The unit is the narrowest profile of the polarity of the most
+    contrasted on-wire hypothesis, not the gap's."""
+    from sagjax._refine import DEFAULT_WIDTH_PX, thresholds_unit_px
+
+    wire, gap, neighbour = (1.22, 0.0, 22.0), (0.55, 0.0, -4.9), (0.98, 0.0, 15.7)
+    assert thresholds_unit_px([wire, gap, neighbour]) == pytest.approx(0.98)
+    # Dark wires on sky and the bright sky between them: the same, mirrored.
+    mirrored = [(w, a, -c) for w, a, c in (wire, gap, neighbour)]
+    assert thresholds_unit_px(mirrored) == pytest.approx(0.98)
+    # One polarity: the narrowest, clipped at 0.5 px; none measured: the default.
+    assert thresholds_unit_px([wire, (0.3, 0.0, 10.0)]) == 0.5
+    assert thresholds_unit_px([(float("nan"), float("nan"), float("nan"))]) == DEFAULT_WIDTH_PX
+    assert thresholds_unit_px([]) == DEFAULT_WIDTH_PX
