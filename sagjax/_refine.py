@@ -752,17 +752,20 @@ def wire_profile(gray: np.ndarray, stations: StationReport) -> tuple[float, floa
     )
 
 
-def thresholds_unit_px(profiles) -> float:
+def thresholds_unit_px(profiles, by_polarity: bool = True) -> float:
     """The line-spread std (px) the checks are measured in, from the
     (std, asymmetry, contrast) `wire_profile`s of the on-wire hypotheses:
-    the narrowest among those of the polarity (dark or bright) of the one
-    with the largest |contrast|, clipped to 0.5-8 px; DEFAULT_WIDTH_PX
-    where none was measured."""
-    good = [pr for pr in profiles if np.isfinite(pr[0]) and np.isfinite(pr[2])]
+    the narrowest, among those of the polarity (dark or bright) of the one
+    with the largest |contrast| if `by_polarity`, clipped to 0.5-8 px;
+    DEFAULT_WIDTH_PX where none was measured."""
+    good = [pr for pr in profiles if np.isfinite(pr[0])]
     if not good:
         return DEFAULT_WIDTH_PX
-    sign = np.sign(max(good, key=lambda pr: abs(pr[2]))[2])
-    widths = [pr[0] for pr in good if np.sign(pr[2]) == sign]
+    widths = [pr[0] for pr in good]
+    signed = [pr for pr in good if np.isfinite(pr[2])]
+    if by_polarity and signed:
+        sign = np.sign(max(signed, key=lambda pr: abs(pr[2]))[2])
+        widths = [pr[0] for pr in signed if np.sign(pr[2]) == sign]
     return float(np.clip(min(widths), 0.5, 8.0))
 
 
@@ -1531,11 +1534,18 @@ def _hypotheses(p: _Problem, fine: Maps, seed, k_s: float, e_s, reach: float) ->
     # dark "line" to the ridge map, as is the sky between two dark ones
     # (family 2 seed 21 #85: a gap 0.55 px wide set the unit for wires of
     # std 1.2 px, the true wire's points then scattered by "2 units" and a
-    # curve along the gap was ok, 2.9 px off).
+    # curve along the gap was ok, 2.9 px off). Only where some curve is on a
+    # ridge along MIN_SUPPORT: curves on noise have no polarity to speak of,
+    # and filtering them only left fewer to take the narrowest from (family
+    # 2 seed 21 #20, #67 and seed 7 #23: curves 170-520 px off the wire then
+    # read partial_evidence instead of no_evidence).
     best_support = max(h.stations.support_fraction for h in hyps)
     on_wire = [h.stations.support_fraction >= min(MIN_SUPPORT, best_support) for h in hyps]
     profiles = [wire_profile(p.gray, h.stations) for h in hyps]  # (std, asymmetry, contrast)
-    lsf = thresholds_unit_px([pr for pr, on in zip(profiles, on_wire, strict=True) if on])
+    lsf = thresholds_unit_px(
+        [pr for pr, on in zip(profiles, on_wire, strict=True) if on],
+        by_polarity=best_support >= MIN_SUPPORT,
+    )
     hyps = [
         dataclasses.replace(
             h,

@@ -556,3 +556,5 @@ def test_the_thresholds_unit_comes_from_wires_of_one_polarity():
     assert thresholds_unit_px([wire, (0.3, 0.0, 10.0)]) == 0.5
     assert thresholds_unit_px([(float("nan"), float("nan"), float("nan"))]) == DEFAULT_WIDTH_PX
     assert thresholds_unit_px([]) == DEFAULT_WIDTH_PX
+    # Where no curve is on a wire along MIN_SUPPORT: the narrowest of all.
+    assert thresholds_unit_px([wire, gap, neighbour], by_polarity=False) == pytest.approx(0.55)
