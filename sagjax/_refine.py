@@ -44,6 +44,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import partial
+from typing import NamedTuple
 
 import cv2
 import equinox as eqx
@@ -712,7 +713,18 @@ def analyse_stations(
     )
 
 
-def wire_profile(gray: np.ndarray, stations: StationReport) -> tuple[float, float, float]:
+class WireProfile(NamedTuple):
+    """The wire's mean cross-profile in the photo (`wire_profile`)."""
+
+    std_px: float  # line-spread std: blur, wire width and defocus together
+    asymmetry: float  # |w_left - w_right| / (w_left + w_right) of its half-widths
+    contrast_gray: float  # centre minus far median: < 0 dark wire, > 0 bright
+
+
+NO_PROFILE = WireProfile(float("nan"), float("nan"), float("nan"))
+
+
+def wire_profile(gray: np.ndarray, stations: StationReport) -> WireProfile:
     """(std, asymmetry, contrast) of the wire's line-spread function in the
     photo itself: the mean gray-level profile across the supported stations,
     each centred on its sub-pixel peak. The std (px) comes from the
@@ -727,7 +739,7 @@ def wire_profile(gray: np.ndarray, stations: StationReport) -> tuple[float, floa
     with fewer than 10 wire points."""
     ok = stations.supported & np.isfinite(stations.offsets_px)
     if ok.sum() < 10:
-        return float("nan"), float("nan"), float("nan")
+        return NO_PROFILE
     u = np.arange(-6.0, 6.0 + 1e-9, 0.25)
     centre = stations.points_px[ok] + stations.offsets_px[ok, None] * stations.normals[ok]
     q = centre[:, None, :] + u[None, :, None] * stations.normals[ok][:, None, :]
@@ -743,30 +755,28 @@ def wire_profile(gray: np.ndarray, stations: StationReport) -> tuple[float, floa
     i = i0 + int(np.argmax(dip[i0 - 2 : i0 + 3])) - 2
     hw = _half_widths(u, dip, i, 0.0)
     if hw is None:
-        return float("nan"), float("nan"), contrast
+        return NO_PROFILE._replace(contrast_gray=contrast)
     left, right = hw
-    return (
+    return WireProfile(
         float((left + right) / 2 / 1.1774),
         float(abs(left - right) / max(left + right, 1e-9)),
         contrast,
     )
 
 
-def thresholds_unit_px(profiles, by_polarity: bool = True) -> float:
+def thresholds_unit_px(profiles: list[WireProfile], by_polarity: bool = True) -> float:
     """The line-spread std (px) the checks are measured in, from the
-    (std, asymmetry, contrast) `wire_profile`s of the on-wire hypotheses:
-    the narrowest, among those of the polarity (dark or bright) of the one
-    with the largest |contrast| if `by_polarity`, clipped to 0.5-8 px;
-    DEFAULT_WIDTH_PX where none was measured."""
-    good = [pr for pr in profiles if np.isfinite(pr[0])]
+    `wire_profile`s of the on-wire hypotheses: the narrowest, among those of
+    the polarity (dark or bright) of the one with the largest |contrast| if
+    `by_polarity`, clipped to 0.5-8 px; DEFAULT_WIDTH_PX where none was
+    measured. (A profile with a width always has a contrast.)"""
+    good = [pr for pr in map(WireProfile._make, profiles) if np.isfinite(pr.std_px)]
     if not good:
         return DEFAULT_WIDTH_PX
-    widths = [pr[0] for pr in good]
-    signed = [pr for pr in good if np.isfinite(pr[2])]
-    if by_polarity and signed:
-        sign = np.sign(max(signed, key=lambda pr: abs(pr[2]))[2])
-        widths = [pr[0] for pr in signed if np.sign(pr[2]) == sign]
-    return float(np.clip(min(widths), 0.5, 8.0))
+    if by_polarity:
+        sign = np.sign(max(good, key=lambda pr: abs(pr.contrast_gray)).contrast_gray)
+        good = [pr for pr in good if np.sign(pr.contrast_gray) == sign]
+    return float(np.clip(min(pr.std_px for pr in good), 0.5, 8.0))
 
 
 def segment_snr(maps: Maps, curve_px: np.ndarray, reach_px: float, image_shape=None) -> np.ndarray:
@@ -1541,7 +1551,7 @@ def _hypotheses(p: _Problem, fine: Maps, seed, k_s: float, e_s, reach: float) ->
     # read partial_evidence instead of no_evidence).
     best_support = max(h.stations.support_fraction for h in hyps)
     on_wire = [h.stations.support_fraction >= min(MIN_SUPPORT, best_support) for h in hyps]
-    profiles = [wire_profile(p.gray, h.stations) for h in hyps]  # (std, asymmetry, contrast)
+    profiles = [wire_profile(p.gray, h.stations) for h in hyps]
     lsf = thresholds_unit_px(
         [pr for pr, on in zip(profiles, on_wire, strict=True) if on],
         by_polarity=best_support >= MIN_SUPPORT,
@@ -1550,7 +1560,7 @@ def _hypotheses(p: _Problem, fine: Maps, seed, k_s: float, e_s, reach: float) ->
         dataclasses.replace(
             h,
             stations=analyse_stations(fine, h.curve_px, width_px=lsf, loc=p.loc),
-            profile_asymmetry=pr[1],
+            profile_asymmetry=pr.asymmetry,
         )
         for h, pr in zip(hyps, profiles, strict=True)
     ]

@@ -53,6 +53,22 @@ FIELD_SPAN_SPEC = synth.with_image_scale(
 )
 
 
+# A field span whose wire runs over its pin insulators: 0.5 m above the
+# catenary over the 4 m next to each support (`synth.SceneSpec.end_zone_m`),
+# 700 x 525 px; the end-zone tests of test_fit.py.
+END_ZONE_SPEC = synth.with_image_scale(
+    synth.SceneSpec(
+        n_neighbour_phases=0,
+        n_crossing_lines=0,
+        n_buildings=1,
+        n_trees=2,
+        end_zone_m=(4.0, 4.0),
+        end_zone_rise_m=0.5,
+    ),
+    0.35,
+)
+
+
 def curve_rms_px(curve_px: np.ndarray, truth_px: np.ndarray, n: int = 800) -> float:
     """RMS distance from (up to n evenly chosen) fitted-curve points to the true
     centreline polyline (point-to-segment distance)."""

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scenes import curve_rms_px, decode, padded_view, paper_view
+from scenes import END_ZONE_SPEC, curve_rms_px, decode, padded_view, paper_view
 from support import XLA_COMPILE, jax_events
 
 import sagjax
@@ -302,18 +302,7 @@ def test_an_end_zone_does_not_drag_the_curve_or_the_interval(seed):
     two views."""
     from sagjax import synth
 
-    spec = synth.with_image_scale(
-        synth.SceneSpec(
-            n_neighbour_phases=0,
-            n_crossing_lines=0,
-            n_buildings=1,
-            n_trees=2,
-            end_zone_m=(4.0, 4.0),
-            end_zone_rise_m=0.5,
-        ),
-        0.35,
-    )
-    scene = synth.render(spec, seed=seed)
+    scene = synth.render(END_ZONE_SPEC, seed=seed)
     m = sagjax.measure(dict(scene.record, image="x.jpg"), image=decode(scene), uncertainty="linear")
     assert m.status == "ok", m.message
     t = scene.truth
@@ -332,18 +321,7 @@ def test_an_end_zone_is_named_in_the_message_without_an_interval_too():
     note as the linear and MCMC messages: the ok answer says where to look."""
     from sagjax import synth
 
-    spec = synth.with_image_scale(
-        synth.SceneSpec(
-            n_neighbour_phases=0,
-            n_crossing_lines=0,
-            n_buildings=1,
-            n_trees=2,
-            end_zone_m=(4.0, 4.0),
-            end_zone_rise_m=0.5,
-        ),
-        0.35,
-    )
-    scene = synth.render(spec, seed=1)
+    scene = synth.render(END_ZONE_SPEC, seed=1)
     m = sagjax.measure(dict(scene.record, image="x.jpg"), image=decode(scene))
     assert m.status == "ok" and m.diagnostics["end_zones"] == [2], m.message
     assert "next to end 2 the wire runs beside the curve" in m.message, m.message
