@@ -606,6 +606,21 @@ def _confidence(res: R.Measurement) -> str:
     return f"; confidence {c:.2f}" if c is not None else ""
 
 
+def _ok_message(res: R.Measurement, sag_m: float, how: str, interval_95_m=None) -> str:
+    """An ok answer's one line: the sag, its 95 % interval where there is one,
+    the curve model, how the sag was found ("refined", "linear", "mcmc"), the
+    confidence, and the end zones where there are any."""
+    interval = (
+        ""
+        if interval_95_m is None
+        else f", 95 % interval {interval_95_m[0]:.4g}-{interval_95_m[1]:.4g} m"
+    )
+    return (
+        f"sag {sag_m:.4g} m{interval} ({res.model}, {how}{_confidence(res)})"
+        f"{R.end_zone_note(res.diagnostics)}"
+    )
+
+
 def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None, progress=False):
     """The estimate and, for kind "linear" or "mcmc", its interval.
 
@@ -635,7 +650,7 @@ def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None
         return replace(
             res,
             sag_m=sag,
-            message=f"sag {sag:.4g} m ({res.model}, refined{_confidence(res)}){R.end_zone_note(res.diagnostics)}",
+            message=_ok_message(res, sag, "refined"),
             diagnostics=diagnostics,
         )
     unc = {
@@ -678,10 +693,7 @@ def add_uncertainty(res: R.Measurement, rec, gray, camera, *, kind, options=None
                 f"{mc['diagnostics']['acceptance_fraction']:.2f}); rerun with more steps"
             )
     if status == R.OK:
-        message = (
-            f"sag {sag:.4g} m, 95 % interval {interval[0]:.4g}-{interval[1]:.4g} m "
-            f"({res.model}, {kind}{_confidence(res)}){R.end_zone_note(res.diagnostics)}"
-        )
+        message = _ok_message(res, sag, kind, interval)
     return replace(
         res,
         status=status,
