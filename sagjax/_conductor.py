@@ -180,6 +180,13 @@ MERGE_OFF_WIDTHS = 0.75  # the curve this far from both lines: on neither
 # two lines ~1.2-1.5 widths apart with the curve ~0.6 widths from each:
 # inside MERGE_OFF_WIDTHS.
 MERGE_MAX_SEP_WIDTHS = 3.0
+# A pair resolved this far apart is two wires, not one wide wire (which fits
+# as two lines 1.2-1.5 widths apart, above): the curve is on neither when it
+# is farther than CLOSE_ON_WIDTHS from the nearer, the bound within which
+# the close-neighbour rule calls the curve on a line. Family 2 seed 21 #39:
+# a curve between lines 2.2-2.6 widths apart, 0.59-0.70 widths from the
+# nearer along five segments (chi-square drops 13-31), read -2.9 % "ok".
+MERGE_RESOLVED_SEP_WIDTHS = 2.0
 MERGE_ONE_ON_WIDTHS = (
     0.5  # the single-line fit this close to the curve: it sits on the merged ridge
 )
@@ -534,9 +541,10 @@ def merged_segments(tests) -> np.ndarray:
         if not two_lines_resolved(t):
             return False
         c1, c2 = t.two.centres_px
+        off_neither = MERGE_OFF_WIDTHS if t.separation_widths < MERGE_RESOLVED_SEP_WIDTHS else CLOSE_ON_WIDTHS
         return bool(
             c1 < 0.0 < c2  # the curve between the two lines ...
-            and t.curve_off_widths >= MERGE_OFF_WIDTHS  # ... on neither ...
+            and t.curve_off_widths >= off_neither  # ... on neither ...
             and t.edge_delta_chi2 >= MERGE_DELTA_CHI2  # ... not one wire beside an edge ...
             and t.separation_widths <= MERGE_MAX_SEP_WIDTHS  # ... which the blur merges ...
             # ... into one ridge that the curve is on.
