@@ -117,6 +117,39 @@ def test_the_rule_calls_a_blend_between_two_lines_3_widths_apart():
     assert not merged(on_one).any()
 
 
+def pair_trials(near_widths, sep_widths, minor_share=0.6, amp=-45.0, n=20, seed=0):
+    """Two lines `sep_widths` apart, the stronger `near_widths` from the curve
+    (offset 0) on its negative side, the weaker `minor_share` of its
+    contrast on the other: a curve pulled off the wire toward a neighbour."""
+    rng = np.random.default_rng(seed)
+    c = near_widths * WIDTH_PX
+    clean = profile(-c, amp=amp) + profile(sep_widths * WIDTH_PX - c, amp=minor_share * amp, bg=(0, 0))
+    return [
+        L.merge_test(
+            OFFSETS_PX,
+            clean + rng.normal(0.0, NOISE_GRAY, clean.shape),
+            NOISE_GRAY,
+            WIDTH_PX,
+            SAMPLES_PER_PX,
+            **PIPELINE,
+        )
+        for _ in range(n)
+    ]
+
+
+def test_a_curve_pulled_toward_a_resolved_neighbour_is_a_blend():
+    # Lines 2.5 widths apart (resolved: two wires, not one wide one), the
+    # curve 0.65 widths from the stronger: on neither, although nearer than
+    # MERGE_OFF_WIDTHS (family 2 seed 21 #39 read -2.9 % "ok" this way).
+    # The same pair with the curve 0.15 widths from the stronger line is the
+    # close-neighbour case (the curve on a wire), never a blend.
+    pulled = pair_trials(0.65, 2.5, seed=7)
+    assert np.median([t.curve_off_widths for t in pulled]) < C.MERGE_OFF_WIDTHS
+    assert merged(pulled).mean() >= 0.8
+    on_wire = pair_trials(0.15, 2.5, seed=8)
+    assert not merged(on_wire).any()
+
+
 def test_a_line_beside_an_edge_fits_as_one():
     # Noise-free: the line-and-edge fit recovers a line at 0.3 beside a step
     # of 25 gray at -1.0 (the fit's grid holds both).
