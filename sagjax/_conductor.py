@@ -54,10 +54,11 @@ clicked ends can. The rule, in order:
      has at least `MERGE_MIN_SHARE` of the stronger's contrast, two lines
      also beat one line beside an edge of the background by as much (a wire
      along a skyline is one line), they lie on
-     either side of the curve, at least `MERGE_OFF_WIDTHS` from it and at
-     most `MERGE_MAX_SEP_WIDTHS` apart, and the single-line fit sits on the
-     curve (within `MERGE_ONE_ON_WIDTHS`): the curve follows the centre of
-     a ridge that is two wires, a blend. `MERGE_MIN_SEGMENTS` such
+     either side of the curve, at least `MERGE_OFF_WIDTHS` from it (from
+     `CLOSE_ON_WIDTHS` on where they lie `MERGE_RESOLVED_SEP_WIDTHS` apart or
+     more) and at most `MERGE_MAX_SEP_WIDTHS` apart, and the single-line fit
+     sits on the curve (within `MERGE_ONE_ON_WIDTHS`): the curve follows the
+     centre of a ridge that is two wires, a blend. `MERGE_MIN_SEGMENTS` such
      segments make the answer `ambiguous` ("merged_neighbour"), with where
      on the span.
    - *A conductor beside it that the station map does not resolve.* The
@@ -541,7 +542,9 @@ def merged_segments(tests) -> np.ndarray:
         if not two_lines_resolved(t):
             return False
         c1, c2 = t.two.centres_px
-        off_neither = MERGE_OFF_WIDTHS if t.separation_widths < MERGE_RESOLVED_SEP_WIDTHS else CLOSE_ON_WIDTHS
+        # Two resolved wires: on neither from CLOSE_ON_WIDTHS of the nearer.
+        resolved = t.separation_widths >= MERGE_RESOLVED_SEP_WIDTHS
+        off_neither = CLOSE_ON_WIDTHS if resolved else MERGE_OFF_WIDTHS
         return bool(
             c1 < 0.0 < c2  # the curve between the two lines ...
             and t.curve_off_widths >= off_neither  # ... on neither ...

@@ -123,7 +123,9 @@ def pair_trials(near_widths, sep_widths, minor_share=0.6, amp=-45.0, n=20, seed=
     contrast on the other: a curve pulled off the wire toward a neighbour."""
     rng = np.random.default_rng(seed)
     c = near_widths * WIDTH_PX
-    clean = profile(-c, amp=amp) + profile(sep_widths * WIDTH_PX - c, amp=minor_share * amp, bg=(0, 0))
+    clean = profile(-c, amp=amp) + profile(
+        sep_widths * WIDTH_PX - c, amp=minor_share * amp, bg=(0, 0)
+    )
     return [
         L.merge_test(
             OFFSETS_PX,
