@@ -54,10 +54,11 @@ clicked ends can. The rule, in order:
      has at least `MERGE_MIN_SHARE` of the stronger's contrast, two lines
      also beat one line beside an edge of the background by as much (a wire
      along a skyline is one line), they lie on
-     either side of the curve, at least `MERGE_OFF_WIDTHS` from it and at
-     most `MERGE_MAX_SEP_WIDTHS` apart, and the single-line fit sits on the
-     curve (within `MERGE_ONE_ON_WIDTHS`): the curve follows the centre of
-     a ridge that is two wires, a blend. `MERGE_MIN_SEGMENTS` such
+     either side of the curve, at least `MERGE_OFF_WIDTHS` from it (from
+     `CLOSE_ON_WIDTHS` on where they lie `MERGE_RESOLVED_SEP_WIDTHS` apart or
+     more) and at most `MERGE_MAX_SEP_WIDTHS` apart, and the single-line fit
+     sits on the curve (within `MERGE_ONE_ON_WIDTHS`): the curve follows the
+     centre of a ridge that is two wires, a blend. `MERGE_MIN_SEGMENTS` such
      segments make the answer `ambiguous` ("merged_neighbour"), with where
      on the span.
    - *A conductor beside it that the station map does not resolve.* The
@@ -180,6 +181,13 @@ MERGE_OFF_WIDTHS = 0.75  # the curve this far from both lines: on neither
 # two lines ~1.2-1.5 widths apart with the curve ~0.6 widths from each:
 # inside MERGE_OFF_WIDTHS.
 MERGE_MAX_SEP_WIDTHS = 3.0
+# A pair resolved this far apart is two wires, not one wide wire (which fits
+# as two lines 1.2-1.5 widths apart, above): the curve is on neither when it
+# is farther than CLOSE_ON_WIDTHS from the nearer, the bound within which
+# the close-neighbour rule calls the curve on a line. Family 2 seed 21 #39:
+# a curve between lines 2.2-2.6 widths apart, 0.59-0.70 widths from the
+# nearer along five segments (chi-square drops 13-31), read -2.9 % "ok".
+MERGE_RESOLVED_SEP_WIDTHS = 2.0
 MERGE_ONE_ON_WIDTHS = (
     0.5  # the single-line fit this close to the curve: it sits on the merged ridge
 )
@@ -534,9 +542,12 @@ def merged_segments(tests) -> np.ndarray:
         if not two_lines_resolved(t):
             return False
         c1, c2 = t.two.centres_px
+        # Two resolved wires: on neither from CLOSE_ON_WIDTHS of the nearer.
+        resolved = t.separation_widths >= MERGE_RESOLVED_SEP_WIDTHS
+        off_neither = CLOSE_ON_WIDTHS if resolved else MERGE_OFF_WIDTHS
         return bool(
             c1 < 0.0 < c2  # the curve between the two lines ...
-            and t.curve_off_widths >= MERGE_OFF_WIDTHS  # ... on neither ...
+            and t.curve_off_widths >= off_neither  # ... on neither ...
             and t.edge_delta_chi2 >= MERGE_DELTA_CHI2  # ... not one wire beside an edge ...
             and t.separation_widths <= MERGE_MAX_SEP_WIDTHS  # ... which the blur merges ...
             # ... into one ridge that the curve is on.
