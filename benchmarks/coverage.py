@@ -507,6 +507,11 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
     for r in rows:
         statuses[r["status"]] = statuses.get(r["status"], 0) + 1
     ok_rms = [r.get("curve_rms_px") for r in rows if r["status"] == "ok" and "curve_rms_px" in r]
+    # The crew's risk: an ok answer on a wrong curve whose own 95 % interval
+    # misses the true sag (a wrong curve inside its interval is a wrong wire
+    # but not a wrong number).
+    wrong_iv = [r for r in with_iv if r["status"] == "ok" and (r.get("curve_rms_px") or 0.0) > 1.0]
+    wrong_uncovered = sum(not (_lin_iv(r)[0] <= r["true_sag_m"] <= _lin_iv(r)[1]) for r in wrong_iv)
     cov = {
         "mcmc": _cov(mc, _mc_iv),
         "linear_valid": _cov(lin_valid, _lin_iv),
@@ -678,6 +683,8 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
         "meta": meta,
         "n_scenes": len(rows),
         "ok_curve_rms_px": ok_rms,
+        "ok_wrong_curve_with_interval": len(wrong_iv),
+        "ok_wrong_curve_truth_outside_interval": int(wrong_uncovered),
         "n_with_interval": len(with_iv),
         "n_mcmc": len(mc),
         "statuses": statuses,
@@ -743,6 +750,12 @@ def _markdown(d: dict) -> str:
         L.append(
             f"\nok on a wrong curve (fitted curve > 1 px RMS from the true wire): {wrong} of {len(oks)} "
             f"ok answers ({100 * wrong / len(oks):.1f} %; target at most 2 %)."
+        )
+    if d.get("ok_wrong_curve_with_interval"):
+        L.append(
+            f"Of the {d['ok_wrong_curve_with_interval']} of them with a linear interval, "
+            f"{d['ok_wrong_curve_truth_outside_interval']} miss the true sag with it (a wrong "
+            "number; the others are a wrong wire whose sag the interval still holds)."
         )
     L.append(
         f"\nLinear interval flagged invalid by its own linearity check: {_pct(d['share_linear_flagged_invalid'])} of the trials with an interval.\n"
