@@ -510,8 +510,10 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
     # The crew's risk: an ok answer on a wrong curve whose own 95 % interval
     # misses the true sag (a wrong curve inside its interval is a wrong wire
     # but not a wrong number).
-    wrong_iv = [r for r in with_iv if r["status"] == "ok" and (r.get("curve_rms_px") or 0.0) > 1.0]
-    wrong_uncovered = sum(not (_lin_iv(r)[0] <= r["true_sag_m"] <= _lin_iv(r)[1]) for r in wrong_iv)
+    wrong_iv = _cov(
+        [r for r in with_iv if r["status"] == "ok" and (r.get("curve_rms_px") or 0.0) > 1.0],
+        _lin_iv,
+    )
     cov = {
         "mcmc": _cov(mc, _mc_iv),
         "linear_valid": _cov(lin_valid, _lin_iv),
@@ -683,8 +685,8 @@ def summarise(rows: list[dict], meta: dict) -> tuple[dict, str]:
         "meta": meta,
         "n_scenes": len(rows),
         "ok_curve_rms_px": ok_rms,
-        "ok_wrong_curve_with_interval": len(wrong_iv),
-        "ok_wrong_curve_truth_outside_interval": int(wrong_uncovered),
+        "ok_wrong_curve_with_interval": wrong_iv["n"],
+        "ok_wrong_curve_truth_outside_interval": wrong_iv["n"] - wrong_iv["covered"],
         "n_with_interval": len(with_iv),
         "n_mcmc": len(mc),
         "statuses": statuses,

@@ -33,8 +33,12 @@ def profile(centres_px, amp=-10.0, width_px=WIDTH_PX, bar_px=0.0, bg=(120.0, 0.4
 
 
 def trials(centres_px, n=20, seed=0, settings=None, **kw):
+    return noisy_tests(profile(centres_px, **kw), n, seed, settings)
+
+
+def noisy_tests(clean, n, seed, settings=None):
+    """`merge_test` on n noisy copies of the profile `clean` (seeded)."""
     rng = np.random.default_rng(seed)
-    clean = profile(centres_px, **kw)
     return [
         L.merge_test(
             OFFSETS_PX,
@@ -121,22 +125,11 @@ def pair_trials(near_widths, sep_widths, minor_share=0.6, amp=-45.0, n=20, seed=
     """Two lines `sep_widths` apart, the stronger `near_widths` from the curve
     (offset 0) on its negative side, the weaker `minor_share` of its
     contrast on the other: a curve pulled off the wire toward a neighbour."""
-    rng = np.random.default_rng(seed)
     c = near_widths * WIDTH_PX
     clean = profile(-c, amp=amp) + profile(
         sep_widths * WIDTH_PX - c, amp=minor_share * amp, bg=(0, 0)
     )
-    return [
-        L.merge_test(
-            OFFSETS_PX,
-            clean + rng.normal(0.0, NOISE_GRAY, clean.shape),
-            NOISE_GRAY,
-            WIDTH_PX,
-            SAMPLES_PER_PX,
-            **PIPELINE,
-        )
-        for _ in range(n)
-    ]
+    return noisy_tests(clean, n, seed, PIPELINE)
 
 
 def test_a_curve_pulled_toward_a_resolved_neighbour_is_a_blend():
