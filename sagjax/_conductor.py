@@ -36,7 +36,10 @@ clicked ends can. The rule, in order:
    wire may run over its insulator, is reported, not refused; and segments
    where the gray profile's two-line fit puts one line on the curve and the
    other where the ridge was, a neighbour merged with the wire there:
-   `paired_segments`), scatter of
+   `paired_segments`; and segments where the gray profile's single line
+   lies off the curve by no more than the on-ridge tolerance plus
+   `BESIDE_SIGNIFICANCE` of its own location stds: a faint segment's noise
+   or a wide wire's edges, not a ridge beside, `beside_within_noise`), scatter of
    the wire points that stand above the background's own peaks below
    `MAX_SCATTER_WIDTHS`,
    and no end that had to slide more than
@@ -147,6 +150,12 @@ MAX_SCATTER_WIDTHS = 0.6
 # wrong ones (1.1-117 px off), so counting runs instead would let those 6 on
 # to the later checks.
 MAX_BESIDE_SEGMENTS = 1
+# A segment is beside a ridge only where that is significant: the gray
+# profile's line of the wire's polarity (`_lineprofile`'s single-line fit,
+# bars allowed) lies farther from the curve than the on-ridge tolerance by
+# more than this many of its own noise-only stds (`beside_within_noise`).
+# Two stds: a one-sided 2.3 % test per segment. Not tuned.
+BESIDE_SIGNIFICANCE = 2.0
 # End zones (issue 10, item 3): next to a support a conductor may leave the
 # catenary through the attachment point (it runs over a pin insulator, a
 # clamp or a jumper), so the curve runs beside it in the segment that
@@ -256,6 +265,10 @@ class Hypothesis:
     # the gray profile's two-line fit puts one line on the curve and the
     # other where the map saw the ridge (`paired_segments`; None: not tested).
     paired_segments: np.ndarray | None = None
+    # (N_SEGMENTS,) bool: a segment beside a ridge on the station map where
+    # the gray profile's line lies within ON_TOL of the curve give or take
+    # its own location noise (`beside_within_noise`; None: not tested).
+    beside_within_noise: np.ndarray | None = None
 
     @property
     def end_chi2(self) -> float:
@@ -390,6 +403,9 @@ def own_checks(h: Hypothesis) -> tuple[str, str, dict]:
     if h.paired_segments is not None and (beside & h.paired_segments).any():
         detail["paired_segments"] = np.flatnonzero(beside & h.paired_segments).tolist()
         beside = beside & ~h.paired_segments
+    if h.beside_within_noise is not None and (beside & h.beside_within_noise).any():
+        detail["beside_within_noise"] = np.flatnonzero(beside & h.beside_within_noise).tolist()
+        beside = beside & ~h.beside_within_noise
     end_zone = np.zeros_like(beside)
     end_zone[list(END_ZONE_SEGMENTS)] = beside[list(END_ZONE_SEGMENTS)]
     if end_zone.any():
@@ -597,6 +613,25 @@ def paired_segments(tests, ridge_offsets_px: np.ndarray) -> np.ndarray:
             abs(c[near]) <= CLOSE_ON_WIDTHS * t.two.width_px
             and np.sign(c[1 - near]) == np.sign(ridge_offsets_px[i])
         )
+    return out
+
+
+def beside_within_noise(
+    centres_px: np.ndarray, centre_stds_px: np.ndarray, on_tol_px: float
+) -> np.ndarray:
+    """Bool per segment: the gray profile's line (`centres_px`, its offset
+    from the curve, NaN: no line of the wire's polarity; `centre_stds_px`,
+    its noise-only std) is not significantly farther from the curve than
+    the on-ridge tolerance `on_tol_px`: within it plus BESIDE_SIGNIFICANCE
+    stds. Rule 3 does not count such a segment as beside: where a faint
+    wire's segment mean peaks just outside the tolerance, or a wide wire's
+    ridge map answers only at its edges, the station map's "beside" is its
+    own noise or its filter, not a second ridge."""
+    c = np.asarray(centres_px, np.float64)
+    s = np.asarray(centre_stds_px, np.float64)
+    ok = np.isfinite(c) & np.isfinite(s)
+    out = np.zeros(len(c), bool)
+    out[ok] = np.abs(c[ok]) <= on_tol_px + BESIDE_SIGNIFICANCE * s[ok]
     return out
 
 

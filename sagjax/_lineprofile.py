@@ -334,6 +334,13 @@ def _centre_std(offsets_px, fit: LineFit, k: int, noise_gray: float, samples_per
     return float(np.sqrt(max(cov[2 + len(c) + k, 2 + len(c) + k], 0.0)))
 
 
+def centre_std_px(offsets_px, fit: LineFit, k: int, noise_gray: float, samples_per_px: float) -> float:
+    """Std (px) of line k's centre in `fit`: the noise-only scatter
+    (`_centre_std`) and the centre grid's rounding together."""
+    step = CENTRE_STEP_WIDTHS * fit.width_px
+    return float(np.hypot(_centre_std(offsets_px, fit, k, noise_gray, samples_per_px), step / np.sqrt(12.0)))
+
+
 def wire_centre_offsets(
     offsets_px,
     tests,
@@ -382,8 +389,7 @@ def wire_centre_offsets(
         if np.sign(fit.amplitudes[k]) != wire_sign or abs(fit.centres_px[k]) > reach_widths * fit.width_px:
             continue
         c[i] = float(fit.centres_px[k])
-        step = CENTRE_STEP_WIDTHS * fit.width_px
-        s[i] = float(np.hypot(_centre_std(offsets_px, fit, k, float(noise_gray[i]), samples_per_px), step / np.sqrt(12.0)))
+        s[i] = centre_std_px(offsets_px, fit, k, float(noise_gray[i]), samples_per_px)
     return c, s
 
 

@@ -311,6 +311,9 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
             # Segments beside a ridge that is a neighbour merged with the
             # wire there (the two-line fit puts a line on the curve; rule 3).
             "paired_segments": choice.detail.get("paired_segments"),
+            # Segments beside a ridge where the gray profile's line is not
+            # significantly off the curve (its own location noise; rule 3).
+            "beside_within_noise": choice.detail.get("beside_within_noise"),
             # Neighbours the station map does not resolve, fitted on the
             # two-line centres and judged by the clicks (rule 4).
             "close_rivals": choice.detail.get("close_rivals"),

@@ -69,6 +69,7 @@ from ._conductor import (
     distinct,
     line_width_m,
     paired_segments,
+    beside_within_noise,
     surroundings,
 )
 from ._geometry import image_curve_px, k_from_sag_ratio, sag_ratio, span_summary
@@ -1361,18 +1362,36 @@ def _surroundings(p: _Problem, fine: Maps, win: Hypothesis) -> dict:
     }
 
 
-def beside_pairs(gray: np.ndarray, st: StationReport) -> np.ndarray:
-    """Rule 3's paired segments of one hypothesis (`_conductor.
-    paired_segments`): the two-line fits, as in `_surroundings`, of the
-    segments where the station map saw a ridge beside the curve."""
+def beside_pairs(gray: np.ndarray, st: StationReport) -> tuple[np.ndarray, np.ndarray]:
+    """Rule 3's excused beside segments of one hypothesis: (paired, within
+    noise). Paired (`_conductor.paired_segments`): the two-line fits, as in
+    `_surroundings`, of the segments where the station map saw a ridge
+    beside the curve. Within noise (`_conductor.beside_within_noise`): the
+    single-line fit of such a segment, of the wire's polarity (the sign of
+    most on-ridge segments' lines), and its centre's noise-only std."""
+    n = len(st.segments)
     beside = st.segments == SEG_BESIDE
     if not beside.any():
-        return np.zeros(len(st.segments), bool)
+        return np.zeros(n, bool), np.zeros(n, bool)
     u, prof, noise = segment_gray_profiles(gray, st)
     # The pairing reads only the one- and two-line fits, not the edge's.
     beside_prof = np.where(beside[:, None], prof, np.nan)
     tests = _merge_tests(u, beside_prof, noise, st.lsf_std_px, with_edge=False)
-    return paired_segments(tests, np.where(beside, st.segment_offset_px, np.nan))
+    paired = paired_segments(tests, np.where(beside, st.segment_offset_px, np.nan))
+    on = (st.segments == SEG_ON) & np.all(np.isfinite(prof), axis=1)
+    if not on.any():
+        return paired, np.zeros(n, bool)
+    widths = st.lsf_std_px * np.asarray(MERGE_WIDTH_FACTORS, float)
+    bars = st.lsf_std_px * np.asarray(MERGE_BAR_FACTORS, float)
+    on_fits = lp.fit_lines(u, prof[on], 1, st.lsf_std_px, widths, bars)
+    wire_sign = 1.0 if np.sum([np.sign(f.amplitudes[0]) for f in on_fits]) >= 0 else -1.0
+    centres, stds = np.full(n, np.nan), np.full(n, np.nan)
+    for i, t in enumerate(tests):
+        if t is None or not beside[i] or np.sign(t.one.amplitudes[0]) != wire_sign:
+            continue
+        centres[i] = float(t.one.centres_px[0])
+        stds[i] = lp.centre_std_px(u, t.one, 0, float(noise[i]), 1.0 / MERGE_STEP_PX)
+    return paired, beside_within_noise(centres, stds, ON_TOL_WIDTHS * st.lsf_std_px)
 
 
 def close_line_rivals(p: _Problem, win: Hypothesis, tests) -> list[dict]:
@@ -1564,7 +1583,11 @@ def _hypotheses(p: _Problem, fine: Maps, seed, k_s: float, e_s, reach: float) ->
         )
         for h, pr in zip(hyps, profiles, strict=True)
     ]
-    hyps = [dataclasses.replace(h, paired_segments=beside_pairs(p.gray, h.stations)) for h in hyps]
+    hyps = [
+        dataclasses.replace(h, paired_segments=pair, beside_within_noise=noisy)
+        for h in hyps
+        for pair, noisy in [beside_pairs(p.gray, h.stations)]
+    ]
     p.lap("hypotheses", t0)
     return distinct(hyps)
 

@@ -540,6 +540,25 @@ def test_beside_segments_paired_with_a_neighbour_do_not_refuse():
     assert checks([3])[:2] == (R.AMBIGUOUS, "beside")  # paired where the map saw no ridge beside
 
 
+def test_beside_segments_within_the_lines_noise_do_not_refuse():
+    """Rule 3: a segment whose gray-profile line is not significantly off
+    the curve (`Hypothesis.beside_within_noise`) is not beside; the others
+    still count, and the detail says which were excused."""
+    segments = [1] * 16
+    segments[5] = segments[9] = -1
+
+    def checks(noisy_at):
+        m = np.zeros(16, bool)
+        m[list(noisy_at)] = True
+        h = dataclasses.replace(_hyp(0.875, [0.1, 0.1], segments=segments), beside_within_noise=m)
+        return C.own_checks(h)
+
+    assert checks([])[:2] == (R.AMBIGUOUS, "beside")
+    status, reason, detail = checks([9])
+    assert (status, reason, detail["beside_within_noise"]) == (R.OK, "", [9])
+    assert checks([3])[:2] == (R.AMBIGUOUS, "beside")
+
+
 def test_the_thresholds_unit_comes_from_wires_of_one_polarity():
     """The gap between two bright wires is a narrow dark "line" to the ridge
     map (family 2 seed 21 #85: 0.55 px wide between wires of std 1.0-1.2
