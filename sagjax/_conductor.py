@@ -36,10 +36,10 @@ clicked ends can. The rule, in order:
    wire may run over its insulator, is reported, not refused; and segments
    where the gray profile's two-line fit puts one line on the curve and the
    other where the ridge was, a neighbour merged with the wire there:
-   `paired_segments`; and segments where the gray profile's single line
-   lies off the curve by no more than the on-ridge tolerance plus
-   `BESIDE_SIGNIFICANCE` of its own location stds: a faint segment's noise
-   or a wide wire's edges, not a ridge beside, `beside_within_noise`), scatter of
+   `paired_segments`; and segments where the gray profile's line at the
+   map's ridge lies off the curve by no more than the on-ridge tolerance
+   plus `BESIDE_SIGNIFICANCE` of its own location stds: a faint segment's
+   noise, not a ridge beside, `beside_within_noise`), scatter of
    the wire points that stand above the background's own peaks below
    `MAX_SCATTER_WIDTHS`,
    and no end that had to slide more than
@@ -619,14 +619,14 @@ def paired_segments(tests, ridge_offsets_px: np.ndarray) -> np.ndarray:
 def beside_within_noise(
     centres_px: np.ndarray, centre_stds_px: np.ndarray, on_tol_px: float
 ) -> np.ndarray:
-    """Bool per segment: the gray profile's line (`centres_px`, its offset
-    from the curve, NaN: no line of the wire's polarity; `centre_stds_px`,
-    its noise-only std) is not significantly farther from the curve than
-    the on-ridge tolerance `on_tol_px`: within it plus BESIDE_SIGNIFICANCE
-    stds. Rule 3 does not count such a segment as beside: where a faint
-    wire's segment mean peaks just outside the tolerance, or a wide wire's
-    ridge map answers only at its edges, the station map's "beside" is its
-    own noise or its filter, not a second ridge."""
+    """Bool per segment: the gray profile's line at the station map's
+    ridge (`centres_px`, its offset from the curve, NaN: no line of the
+    wire's polarity; `centre_stds_px`, its noise-only std) is not
+    significantly farther from the curve than the on-ridge tolerance
+    `on_tol_px`: within it plus BESIDE_SIGNIFICANCE stds. Rule 3 does not
+    count such a segment as beside: where a faint wire's segment mean peaks
+    just outside the tolerance, the station map's "beside" is its own
+    noise, not a second ridge."""
     c = np.asarray(centres_px, np.float64)
     s = np.asarray(centre_stds_px, np.float64)
     ok = np.isfinite(c) & np.isfinite(s)

@@ -94,19 +94,29 @@ def _pairs(n_lines: int, n_grid: int) -> np.ndarray:
 
 
 def fit_lines(
-    offsets_px, profiles, n_lines: int, width_px: float, widths_px=None, bars_px=(0.0,)
+    offsets_px,
+    profiles,
+    n_lines: int,
+    width_px: float,
+    widths_px=None,
+    bars_px=(0.0,),
+    near_px: float = 0.0,
+    reach_px: float | None = None,
 ) -> list[LineFit]:
     """The least-squares best `n_lines` lines for each profile (rows of
     `profiles`), all lines of one width: `width_px`, or the best of
     `widths_px`, and one bar width, the best of `bars_px` (0: a thin line).
-    Centres on `centre_grid(width_px)`.
+    Centres on `centre_grid(width_px)` shifted to `near_px`, and within
+    `reach_px` of it if given (a line looked for where something was seen).
 
     Every candidate's normal equations come from one Gram matrix of the
     basis (background and a line at every grid centre), so a grid of ~2000
     pairs costs one small batched solve, shared by all profiles."""
     u = np.asarray(offsets_px, np.float64)
     Y = np.atleast_2d(np.asarray(profiles, np.float64))  # (S, n)
-    g = centre_grid(width_px)
+    g = near_px + centre_grid(width_px)
+    if reach_px is not None:
+        g = g[np.abs(g - near_px) <= reach_px + 1e-9]
     rows = _pairs(n_lines, len(g))
     idx = np.concatenate([np.broadcast_to([0, 1], (len(rows), 2)), 2 + rows], axis=1)
     yy = np.sum(Y * Y, axis=1)

@@ -1366,9 +1366,14 @@ def beside_pairs(gray: np.ndarray, st: StationReport) -> tuple[np.ndarray, np.nd
     """Rule 3's excused beside segments of one hypothesis: (paired, within
     noise). Paired (`_conductor.paired_segments`): the two-line fits, as in
     `_surroundings`, of the segments where the station map saw a ridge
-    beside the curve. Within noise (`_conductor.beside_within_noise`): the
-    single-line fit of such a segment, of the wire's polarity (the sign of
-    most on-ridge segments' lines), and its centre's noise-only std."""
+    beside the curve. Within noise (`_conductor.beside_within_noise`): that
+    ridge located in the gray profile, a single line (bars allowed) whose
+    centre lies within the on-ridge tolerance of the map's ridge offset,
+    of the wire's polarity (the sign of most on-ridge segments' best
+    lines), and the noise-only std of its centre. The line is looked for at
+    the map's ridge, not anywhere: the best line over the whole profile may
+    be a faint dip beside the curve while the ridge beside it is a wire
+    (family 1 seed 36 #9, in an unadopted variant that fitted it anywhere)."""
     n = len(st.segments)
     beside = st.segments == SEG_BESIDE
     if not beside.any():
@@ -1381,17 +1386,20 @@ def beside_pairs(gray: np.ndarray, st: StationReport) -> tuple[np.ndarray, np.nd
     on = (st.segments == SEG_ON) & np.all(np.isfinite(prof), axis=1)
     if not on.any():
         return paired, np.zeros(n, bool)
-    widths = st.lsf_std_px * np.asarray(MERGE_WIDTH_FACTORS, float)
-    bars = st.lsf_std_px * np.asarray(MERGE_BAR_FACTORS, float)
-    on_fits = lp.fit_lines(u, prof[on], 1, st.lsf_std_px, widths, bars)
+    w = st.lsf_std_px
+    widths = w * np.asarray(MERGE_WIDTH_FACTORS, float)
+    bars = w * np.asarray(MERGE_BAR_FACTORS, float)
+    on_fits = lp.fit_lines(u, prof[on], 1, w, widths, bars)
     wire_sign = 1.0 if np.sum([np.sign(f.amplitudes[0]) for f in on_fits]) >= 0 else -1.0
     centres, stds = np.full(n, np.nan), np.full(n, np.nan)
-    for i, t in enumerate(tests):
-        if t is None or not beside[i] or np.sign(t.one.amplitudes[0]) != wire_sign:
+    for i in np.flatnonzero(beside & np.all(np.isfinite(prof), axis=1) & np.isfinite(noise)):
+        ridge = float(st.segment_offset_px[i])
+        (fit,) = lp.fit_lines(u, prof[i], 1, w, widths, bars, ridge, ON_TOL_WIDTHS * w)
+        if np.sign(fit.amplitudes[0]) != wire_sign:
             continue
-        centres[i] = float(t.one.centres_px[0])
-        stds[i] = lp.centre_std_px(u, t.one, 0, float(noise[i]), 1.0 / MERGE_STEP_PX)
-    return paired, beside_within_noise(centres, stds, ON_TOL_WIDTHS * st.lsf_std_px)
+        centres[i] = float(fit.centres_px[0])
+        stds[i] = lp.centre_std_px(u, fit, 0, float(noise[i]), 1.0 / MERGE_STEP_PX)
+    return paired, beside_within_noise(centres, stds, ON_TOL_WIDTHS * w)
 
 
 def close_line_rivals(p: _Problem, win: Hypothesis, tests) -> list[dict]:

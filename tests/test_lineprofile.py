@@ -312,40 +312,39 @@ def test_a_beside_ridge_is_paired_only_with_a_line_on_the_curve():
     assert not C.paired_segments(pair, np.full(len(pair), np.nan)).any()
 
 
-def _beside_within_noise(centre_px, amp, n=40, seed=0):
-    """Share of n noisy one-line fits of a line at `centre_px` (px, widths of
-    1 px) that `beside_within_noise` calls not significantly off the curve."""
-    rng = np.random.default_rng(seed)
-    clean = profile(centre_px, amp=amp)
+def _line_near(clean, ridge_px, rng):
+    """The pipeline's beside judgement of one noisy copy of `clean`: the
+    single line (bars allowed) within 1 width of the map's ridge at
+    `ridge_px`, and its centre's std."""
     widths = WIDTH_PX * np.asarray(RF.MERGE_WIDTH_FACTORS, float)
     bars = WIDTH_PX * np.asarray(RF.MERGE_BAR_FACTORS, float)
-    c, s = [], []
-    for _ in range(n):
-        fit = L.fit_one_line(OFFSETS_PX, clean + rng.normal(0.0, NOISE_GRAY, clean.shape), WIDTH_PX, widths, bars)
-        c.append(fit.centres_px[0])
-        s.append(L.centre_std_px(OFFSETS_PX, fit, 0, NOISE_GRAY, SAMPLES_PER_PX))
-    return float(np.mean(C.beside_within_noise(np.array(c), np.array(s), RF.ON_TOL_WIDTHS * WIDTH_PX)))
+    noisy = clean + rng.normal(0.0, NOISE_GRAY, clean.shape)
+    (fit,) = L.fit_lines(OFFSETS_PX, noisy, 1, WIDTH_PX, widths, bars, ridge_px, RF.ON_TOL_WIDTHS * WIDTH_PX)
+    return fit.centres_px[0], L.centre_std_px(OFFSETS_PX, fit, 0, NOISE_GRAY, SAMPLES_PER_PX)
+
+
+def _excused_share(clean, ridge_px, n=40, seed=0):
+    """Share of n noisy copies whose beside segment `beside_within_noise` excuses."""
+    rng = np.random.default_rng(seed)
+    cs = np.array([_line_near(clean, ridge_px, rng) for _ in range(n)])
+    return float(np.mean(C.beside_within_noise(cs[:, 0], cs[:, 1], RF.ON_TOL_WIDTHS * WIDTH_PX)))
 
 
 def test_beside_is_judged_against_the_lines_own_location_noise():
     """Rule 3 counts a segment as beside a ridge only where the gray
-    profile's line is significantly farther off the curve than the on-ridge
-    tolerance (1 width): a faint line just past it is the segment's own
-    location noise, a clear line at the same place or two widths out is a
-    ridge beside the curve."""
-    assert _beside_within_noise(1.2, amp=-2.0) >= 0.8  # faint: ~2 noise stds per sample
-    assert _beside_within_noise(1.2, amp=-40.0) <= 0.05
-    assert _beside_within_noise(2.0, amp=-40.0) == 0.0
-    assert _beside_within_noise(0.3, amp=-40.0) == 1.0
+    profile's line at that ridge is significantly farther off the curve
+    than the on-ridge tolerance (1 width): a faint line just past it is the
+    segment's own location noise, a clear line at the same place or two
+    widths out is a ridge beside the curve."""
+    assert _excused_share(profile(1.2, amp=-2.0), 1.2) >= 0.8  # faint: ~2 noise stds per sample
+    assert _excused_share(profile(1.2, amp=-40.0), 1.2) <= 0.05
+    assert _excused_share(profile(2.0, amp=-40.0), 2.0) == 0.0
+    assert _excused_share(profile(0.3, amp=-40.0), 0.3) == 1.0
 
 
-def test_a_wide_wire_seen_beside_at_its_edges_is_on_the_curve():
-    """A wire wider than the blur (a near, thick conductor) answers the
-    station-scale ridge map only at its edges, which read as ridges beside
-    the curve; its single-line fit, a bar centred on the curve, says it is on."""
-    clean = profile(0.0, amp=-40.0, bar_px=5.0)
-    widths = WIDTH_PX * np.asarray(RF.MERGE_WIDTH_FACTORS, float)
-    bars = WIDTH_PX * np.asarray(RF.MERGE_BAR_FACTORS, float)
-    fit = L.fit_one_line(OFFSETS_PX, clean, WIDTH_PX, widths, bars)
-    s = L.centre_std_px(OFFSETS_PX, fit, 0, NOISE_GRAY, SAMPLES_PER_PX)
-    assert C.beside_within_noise(np.array([fit.centres_px[0]]), np.array([s]), 1.0).all()
+def test_a_faint_dip_on_the_curve_does_not_excuse_a_ridge_beside_it():
+    """The line judged is the one at the map's ridge, not the best line
+    anywhere: a faint dip on the curve beside a clear wire 3.5 widths out
+    (family 1 seed 36 #9) leaves the segment beside."""
+    clean = profile(3.5, amp=-8.0) + profile(-0.3, amp=-3.0) - profile(3.5, amp=0.0)
+    assert _excused_share(clean, 3.5) == 0.0
