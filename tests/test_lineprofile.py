@@ -310,3 +310,41 @@ def test_a_beside_ridge_is_paired_only_with_a_line_on_the_curve():
     assert not C.paired_segments(blend, ridge_below).any()
     # Where the map saw no ridge beside (NaN offset) nothing is paired.
     assert not C.paired_segments(pair, np.full(len(pair), np.nan)).any()
+
+
+def _line_near(clean, ridge_px, rng):
+    """The pipeline's beside judgement of one noisy copy of `clean`: the
+    single line (bars allowed) within 1 width of the map's ridge at
+    `ridge_px`, and its centre's std."""
+    widths = WIDTH_PX * np.asarray(RF.MERGE_WIDTH_FACTORS, float)
+    bars = WIDTH_PX * np.asarray(RF.MERGE_BAR_FACTORS, float)
+    noisy = clean + rng.normal(0.0, NOISE_GRAY, clean.shape)
+    (fit,) = L.fit_lines(OFFSETS_PX, noisy, 1, WIDTH_PX, widths, bars, ridge_px, RF.ON_TOL_WIDTHS * WIDTH_PX)
+    return fit.centres_px[0], L.centre_std_px(OFFSETS_PX, fit, 0, NOISE_GRAY, SAMPLES_PER_PX)
+
+
+def _excused_share(clean, ridge_px, n=40, seed=0):
+    """Share of n noisy copies whose beside segment `beside_within_noise` excuses."""
+    rng = np.random.default_rng(seed)
+    cs = np.array([_line_near(clean, ridge_px, rng) for _ in range(n)])
+    return float(np.mean(C.beside_within_noise(cs[:, 0], cs[:, 1], RF.ON_TOL_WIDTHS * WIDTH_PX)))
+
+
+def test_beside_is_judged_against_the_lines_own_location_noise():
+    """Rule 3 counts a segment as beside a ridge only where the gray
+    profile's line at that ridge is significantly farther off the curve
+    than the on-ridge tolerance (1 width): a faint line just past it is the
+    segment's own location noise, a clear line at the same place or two
+    widths out is a ridge beside the curve."""
+    assert _excused_share(profile(1.2, amp=-2.0), 1.2) >= 0.8  # faint: ~2 noise stds per sample
+    assert _excused_share(profile(1.2, amp=-40.0), 1.2) <= 0.05
+    assert _excused_share(profile(2.0, amp=-40.0), 2.0) == 0.0
+    assert _excused_share(profile(0.3, amp=-40.0), 0.3) == 1.0
+
+
+def test_a_faint_dip_on_the_curve_does_not_excuse_a_ridge_beside_it():
+    """The line judged is the one at the map's ridge, not the best line
+    anywhere: a faint dip on the curve beside a clear wire 3.5 widths out
+    (family 1 seed 36 #9) leaves the segment beside."""
+    clean = profile(3.5, amp=-8.0) + profile(-0.3, amp=-3.0) - profile(3.5, amp=0.0)
+    assert _excused_share(clean, 3.5) == 0.0
