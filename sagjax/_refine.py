@@ -63,13 +63,13 @@ from ._conductor import (
     MIN_SUPPORT,
     WIRE_POINT_WINDOW_PX,
     Hypothesis,
+    beside_within_noise,
     choose,
     close_line_offsets,
     curves_apart_px,
     distinct,
     line_width_m,
     paired_segments,
-    beside_within_noise,
     surroundings,
 )
 from ._geometry import image_curve_px, k_from_sag_ratio, sag_ratio, span_summary

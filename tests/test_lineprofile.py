@@ -319,7 +319,9 @@ def _line_near(clean, ridge_px, rng):
     widths = WIDTH_PX * np.asarray(RF.MERGE_WIDTH_FACTORS, float)
     bars = WIDTH_PX * np.asarray(RF.MERGE_BAR_FACTORS, float)
     noisy = clean + rng.normal(0.0, NOISE_GRAY, clean.shape)
-    (fit,) = L.fit_lines(OFFSETS_PX, noisy, 1, WIDTH_PX, widths, bars, ridge_px, RF.ON_TOL_WIDTHS * WIDTH_PX)
+    (fit,) = L.fit_lines(
+        OFFSETS_PX, noisy, 1, WIDTH_PX, widths, bars, ridge_px, RF.ON_TOL_WIDTHS * WIDTH_PX
+    )
     return fit.centres_px[0], L.centre_std_px(OFFSETS_PX, fit, 0, NOISE_GRAY, SAMPLES_PER_PX)
 
 
