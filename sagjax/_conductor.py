@@ -156,6 +156,12 @@ MAX_BESIDE_SEGMENTS = 1
 # more than this many of its own noise-only stds (`beside_within_noise`).
 # Two stds: a one-sided 2.3 % test per segment. Not tuned.
 BESIDE_SIGNIFICANCE = 2.0
+# ... and only a line located at least this well (its centre's std, in
+# line-spread stds) can say so: a wide or faint feature whose centre is known
+# no better than the on-ridge tolerance cannot tell on from beside, and the
+# segment stays beside (family 1 seed 36 #9: a 4 px bar at the map's ridge,
+# centre std 1.7 px, excused a curve 6 px off the wire).
+BESIDE_MAX_STD_WIDTHS = 1.0
 # End zones (issue 10, item 3): next to a support a conductor may leave the
 # catenary through the attachment point (it runs over a pin insulator, a
 # clamp or a jumper), so the curve runs beside it in the segment that
@@ -617,19 +623,21 @@ def paired_segments(tests, ridge_offsets_px: np.ndarray) -> np.ndarray:
 
 
 def beside_within_noise(
-    centres_px: np.ndarray, centre_stds_px: np.ndarray, on_tol_px: float
+    centres_px: np.ndarray, centre_stds_px: np.ndarray, on_tol_px: float, width_px: float
 ) -> np.ndarray:
     """Bool per segment: the gray profile's line at the station map's
     ridge (`centres_px`, its offset from the curve, NaN: no line of the
     wire's polarity; `centre_stds_px`, its noise-only std) is not
     significantly farther from the curve than the on-ridge tolerance
-    `on_tol_px`: within it plus BESIDE_SIGNIFICANCE stds. Rule 3 does not
+    `on_tol_px`: within it plus BESIDE_SIGNIFICANCE stds, the std itself
+    at most BESIDE_MAX_STD_WIDTHS line-spread stds (`width_px`). Rule 3 does not
     count such a segment as beside: where a faint wire's segment mean peaks
     just outside the tolerance, the station map's "beside" is its own
     noise, not a second ridge."""
     c = np.asarray(centres_px, np.float64)
     s = np.asarray(centre_stds_px, np.float64)
-    ok = np.isfinite(c) & np.isfinite(s)
+    # A line located no better than the tolerance says nothing either way.
+    ok = np.isfinite(c) & np.isfinite(s) & (s <= BESIDE_MAX_STD_WIDTHS * width_px)
     out = np.zeros(len(c), bool)
     out[ok] = np.abs(c[ok]) <= on_tol_px + BESIDE_SIGNIFICANCE * s[ok]
     return out

@@ -1399,7 +1399,7 @@ def beside_pairs(gray: np.ndarray, st: StationReport) -> tuple[np.ndarray, np.nd
             continue
         centres[i] = float(fit.centres_px[0])
         stds[i] = lp.centre_std_px(u, fit, 0, float(noise[i]), 1.0 / MERGE_STEP_PX)
-    return paired, beside_within_noise(centres, stds, ON_TOL_WIDTHS * w)
+    return paired, beside_within_noise(centres, stds, ON_TOL_WIDTHS * w, w)
 
 
 def close_line_rivals(p: _Problem, win: Hypothesis, tests) -> list[dict]:

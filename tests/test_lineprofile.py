@@ -329,7 +329,8 @@ def _excused_share(clean, ridge_px, n=40, seed=0):
     """Share of n noisy copies whose beside segment `beside_within_noise` excuses."""
     rng = np.random.default_rng(seed)
     cs = np.array([_line_near(clean, ridge_px, rng) for _ in range(n)])
-    return float(np.mean(C.beside_within_noise(cs[:, 0], cs[:, 1], RF.ON_TOL_WIDTHS * WIDTH_PX)))
+    tol = RF.ON_TOL_WIDTHS * WIDTH_PX
+    return float(np.mean(C.beside_within_noise(cs[:, 0], cs[:, 1], tol, WIDTH_PX)))
 
 
 def test_beside_is_judged_against_the_lines_own_location_noise():
@@ -350,3 +351,13 @@ def test_a_faint_dip_on_the_curve_does_not_excuse_a_ridge_beside_it():
     (family 1 seed 36 #9) leaves the segment beside."""
     clean = profile(3.5, amp=-8.0) + profile(-0.3, amp=-3.0) - profile(3.5, amp=0.0)
     assert _excused_share(clean, 3.5) == 0.0
+
+
+def test_a_line_located_no_better_than_the_tolerance_excuses_nothing():
+    """A feature whose centre std exceeds a line-spread std (a wide, faint
+    bar) cannot tell on from beside: the segment stays beside, however far
+    within its noise the curve lies (family 1 seed 36 #9)."""
+    tol = RF.ON_TOL_WIDTHS * WIDTH_PX
+    assert C.beside_within_noise(np.array([1.5]), np.array([0.6]), tol, WIDTH_PX).all()
+    assert not C.beside_within_noise(np.array([1.5]), np.array([1.2]), tol, WIDTH_PX).any()
+    assert not C.beside_within_noise(np.array([0.0]), np.array([1.2]), tol, WIDTH_PX).any()
