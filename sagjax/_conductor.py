@@ -151,9 +151,11 @@ MAX_SCATTER_WIDTHS = 0.6
 # to the later checks.
 MAX_BESIDE_SEGMENTS = 1
 # A segment is beside a ridge only where that is significant: the gray
-# profile's line of the wire's polarity (`_lineprofile`'s single-line fit,
-# bars allowed) lies farther from the curve than the on-ridge tolerance by
-# more than this many of its own noise-only stds (`beside_within_noise`).
+# profile's line at the station map's ridge, of the wire's polarity
+# (`_lineprofile`'s single-line fit, bars allowed, centre within the on-ridge
+# tolerance of the ridge's offset: `_refine.beside_pairs`), lies farther from
+# the curve than the on-ridge tolerance by more than this many of its own
+# noise-only stds (`beside_within_noise`).
 # Two stds: a one-sided 2.3 % test per segment. Not tuned.
 BESIDE_SIGNIFICANCE = 2.0
 # ... and only a line located at least this well (its centre's std, in

@@ -1591,10 +1591,10 @@ def _hypotheses(p: _Problem, fine: Maps, seed, k_s: float, e_s, reach: float) ->
         )
         for h, pr in zip(hyps, profiles, strict=True)
     ]
+    excused = [beside_pairs(p.gray, h.stations) for h in hyps]  # (paired, within noise)
     hyps = [
         dataclasses.replace(h, paired_segments=pair, beside_within_noise=noisy)
-        for h in hyps
-        for pair, noisy in [beside_pairs(p.gray, h.stations)]
+        for h, (pair, noisy) in zip(hyps, excused, strict=True)
     ]
     p.lap("hypotheses", t0)
     return distinct(hyps)
