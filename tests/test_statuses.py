@@ -519,19 +519,25 @@ def test_a_ridge_beside_the_end_segments_is_an_end_zone_not_a_refusal():
     assert R.end_zone_note({}) == R.end_zone_note({"end_zones": None}) == ""
 
 
+def _excused_checks(field: str, excused_at) -> tuple:
+    """`own_checks` of a curve beside a ridge in segments 5 and 9, with the
+    Hypothesis mask `field` (rule 3's excused beside segments) set at
+    `excused_at`."""
+    segments = [1] * 16
+    segments[5] = segments[9] = -1
+    mask = np.zeros(16, bool)
+    mask[list(excused_at)] = True
+    h = dataclasses.replace(_hyp(0.875, [0.1, 0.1], segments=segments), **{field: mask})
+    return C.own_checks(h)
+
+
 def test_beside_segments_paired_with_a_neighbour_do_not_refuse():
     """Rule 3: where the station map's ridge beside the curve is a neighbour
     merged with the curve's own wire (`Hypothesis.paired_segments`, from the
     two-line fits), the segment is not beside; unpaired ones still count."""
-    segments = [1] * 16
-    segments[5] = segments[9] = -1
-    paired = np.zeros(16, bool)
 
     def checks(paired_at):
-        p = paired.copy()
-        p[list(paired_at)] = True
-        h = dataclasses.replace(_hyp(0.875, [0.1, 0.1], segments=segments), paired_segments=p)
-        return C.own_checks(h)
+        return _excused_checks("paired_segments", paired_at)
 
     assert checks([])[:2] == (R.AMBIGUOUS, "beside")
     status, reason, detail = checks([5])
@@ -544,14 +550,9 @@ def test_beside_segments_within_the_lines_noise_do_not_refuse():
     """Rule 3: a segment whose gray-profile line is not significantly off
     the curve (`Hypothesis.beside_within_noise`) is not beside; the others
     still count, and the detail says which were excused."""
-    segments = [1] * 16
-    segments[5] = segments[9] = -1
 
     def checks(noisy_at):
-        m = np.zeros(16, bool)
-        m[list(noisy_at)] = True
-        h = dataclasses.replace(_hyp(0.875, [0.1, 0.1], segments=segments), beside_within_noise=m)
-        return C.own_checks(h)
+        return _excused_checks("beside_within_noise", noisy_at)
 
     assert checks([])[:2] == (R.AMBIGUOUS, "beside")
     status, reason, detail = checks([9])
