@@ -116,6 +116,27 @@ def _gauss_kernels(sigma: float):
     return [np.asarray(v, np.float32) for v in (g, g1, g2)], r
 
 
+def line_derivatives(gray: np.ndarray, sigma_px: float) -> np.ndarray:
+    """(4, H, W) float32: the scale-normalised Hessian (sigma^2 Ixx, sigma^2
+    Ixy, sigma^2 Iyy) and the edge penalty (`_EDGE_WEIGHT` sigma |grad I|)
+    of `ridge_response`, kept apart so that the line strength ACROSS a given
+    direction can be read off: for a unit normal n it is
+    max(0, |n^T H n| - penalty), the ridge response restricted to lines that
+    run along the curve (`_refine.OrientedMaps`). For small images (the
+    reduced photo): it holds five full-size images at once."""
+    (g, g1, g2), _ = _gauss_kernels(sigma_px)
+    img = np.ascontiguousarray(gray, np.float32)
+    b = cv2.BORDER_REFLECT
+    s = float(sigma_px)
+    Ixx = cv2.sepFilter2D(img, cv2.CV_32F, g2, g, borderType=b)
+    Iyy = cv2.sepFilter2D(img, cv2.CV_32F, g, g2, borderType=b)
+    Ixy = cv2.sepFilter2D(img, cv2.CV_32F, g1, g1, borderType=b)
+    Ix = cv2.sepFilter2D(img, cv2.CV_32F, g1, g, borderType=b)
+    Iy = cv2.sepFilter2D(img, cv2.CV_32F, g, g1, borderType=b)
+    grad = cv2.magnitude(Ix, Iy)
+    return np.stack([s * s * Ixx, s * s * Ixy, s * s * Iyy, _EDGE_WEIGHT * s * grad])
+
+
 def ridge_margin_px(sigma_px: float) -> int:
     return _gauss_kernels(sigma_px)[1] + 1
 

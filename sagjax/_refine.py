@@ -238,6 +238,61 @@ def fitness_of_curve(maps: Maps, curve_px: np.ndarray) -> float:
     return float(_fitness_jit(maps, _aot.to_device(np.pad(curve, ((0, pad), (0, 0)), mode="edge"))))
 
 
+class OrientedMaps(eqx.Module):
+    """The reduced photo's line derivatives (`_evidence.line_derivatives`),
+    each zero-padded like a dense `Maps`: the line strength across a given
+    normal, for the coarse grid.
+
+    The grid ranks whole curves through the clicked ends, and the isotropic
+    ridge map answers to texture of every orientation: behind a long span a
+    cumulus or a hazy sky offers ridges everywhere, and a deep curve through
+    them collected more than a faint wire along its own curve (family 2
+    seed 30 #5, #12, #77: the grid's best at sag ratios 0.24-0.30 for wires
+    at 0.02-0.07, curves 300-380 px off; every hypothesis was then swept
+    near the cloud). Only lines that run along the curve count here; the
+    grid's best by this measure is one more start (`_Seed.oriented`), beside
+    the isotropic seed and rival, not a replacement (variant O, which
+    replaced them, lost the rivals behind some refusals:
+    benchmarks/results/experiments/oriented_grid_session16.md)."""
+
+    hxx: Maps
+    hxy: Maps
+    hyy: Maps
+    penalty: Maps
+    sat: jax.Array
+
+    def strength(self, pts_px, normals):
+        nx, ny = normals[:, 0], normals[:, 1]
+        across = (
+            nx * nx * self.hxx.sample(pts_px)
+            + 2.0 * nx * ny * self.hxy.sample(pts_px)
+            + ny * ny * self.hyy.sample(pts_px)
+        )
+        return jnp.maximum(jnp.abs(across) - self.penalty.sample(pts_px), 0.0)
+
+
+def oriented_maps(small: np.ndarray, scale: float, sigma_px: float, sat: float) -> OrientedMaps:
+    """`OrientedMaps` of the reduced photo `small` (`scale` full px per px),
+    saturated like the isotropic map (`sat`: its `Maps.sat`)."""
+    hxx, hxy, hyy, pen = (dense_maps(d, scale) for d in ev.line_derivatives(small, sigma_px))
+    return OrientedMaps(hxx, hxy, hyy, pen, _aot.to_device(np.float32(sat)))
+
+
+def oriented_curve_fitness(om: OrientedMaps, pts_px: jax.Array) -> jax.Array:
+    """`curve_fitness` with the line strength across the curve's own normal
+    (central differences of the polyline; a repeated padding point weighs
+    nothing, as there)."""
+    tangent = jnp.gradient(pts_px, axis=0)
+    norm = jnp.sqrt(jnp.maximum(jnp.sum(tangent**2, axis=1, keepdims=True), 1e-18))
+    tangent = tangent / norm
+    normals = jnp.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+    vals = om.sat * jnp.tanh(om.strength(pts_px, normals) / om.sat)
+    d2 = jnp.sum(jnp.diff(pts_px, axis=0) ** 2, axis=1)
+    seg = jnp.where(d2 > 0, jnp.sqrt(jnp.where(d2 > 0, d2, 1.0)), 0.0)
+    w = jnp.concatenate([seg[:1], seg[1:] + seg[:-1], seg[-1:]]) * 0.5
+    return jnp.sum(vals * w) / jnp.maximum(jnp.sum(w), 1e-9)
+
+
 class Span(eqx.Module):
     """Inputs that fix the curve's image apart from k: clicks, ranges, levelling."""
 
@@ -265,6 +320,18 @@ def grid_fitness(model: str, camera: Camera, span: Span, maps: Maps, k_values, s
     intermediates through memory and runs ~1.7x slower on a CPU)."""
     return jax.lax.map(
         lambda k: curve_fitness(maps, span_curve(model, camera, span, k, samples)),
+        k_values,
+        batch_size=GRID_BATCH,
+    )
+
+
+@_aot.jit(static_argnames=("model",))
+def oriented_grid_fitness(
+    model: str, camera: Camera, span: Span, om: OrientedMaps, k_values, samples: Samples
+):
+    """`grid_fitness` on `OrientedMaps`: the coarse grid's ranking."""
+    return jax.lax.map(
+        lambda k: oriented_curve_fitness(om, span_curve(model, camera, span, k, samples)),
         k_values,
         batch_size=GRID_BATCH,
     )
@@ -1127,6 +1194,7 @@ class _Seed:
     grid_best: int
     rival_share: float
     rival: tuple | None  # (k, ends) of a distinct coarse rival, refined
+    oriented: tuple | None = None  # (k, ends) from the oriented grid's best, where distinct
 
 
 def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
@@ -1136,6 +1204,9 @@ def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
     H, W = p.gray.shape
     small, f = _reduce(p.gray)
     coarse = dense_maps(ev.ridge_response(small, COARSE_SIGMA_PX), f)
+    # Lines along the curve only, for one more start (`oriented_maps`); every
+    # start's BFGS climbs the isotropic map, which is smooth in k.
+    oriented = oriented_maps(small, f, COARSE_SIGMA_PX, float(coarse.sat))
     t0 = p.lap("coarse_evidence", t0)
     ratios = GRID_RATIO if grid_ratio is None else np.asarray(grid_ratio)
     k_grid = k_from_sag_ratio(p.model, ratios, p.q)
@@ -1143,6 +1214,11 @@ def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
     J = np.asarray(
         grid_fitness(
             p.model, p.camera, p.span, coarse, _aot.to_device(k_grid), curve_samples(n_coarse)
+        )
+    )
+    J_or = np.asarray(
+        oriented_grid_fitness(
+            p.model, p.camera, p.span, oriented, _aot.to_device(k_grid), curve_samples(n_coarse)
         )
     )
     best = int(np.argmax(J))
@@ -1162,6 +1238,17 @@ def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
             if float(alt.fitness) > float(out.fitness):
                 out, alt = alt, out
             alt_seed = (float(alt.k), np.asarray(alt.ends_px))
+    # The oriented grid's best is one more start, not a replacement: where it
+    # differs from the seed and the rival, it gets its own hypotheses.
+    best_or = int(np.argmax(J_or))
+    ori = p.bfgs(coarse, k_grid[best_or], clicked, n_coarse, COARSE_SIGMA_PX * f)
+    co = p.curve(ori.k, ori.ends_px, n_coarse)
+    known = [p.curve(out.k, out.ends_px, n_coarse)]
+    if alt_seed is not None:
+        known.append(p.curve(*alt_seed, n_coarse))
+    ori_seed = None
+    if all(np.sqrt(np.mean(np.sum((co - c) ** 2, axis=1))) > 2.0 * f for c in known):
+        ori_seed = (float(ori.k), np.asarray(ori.ends_px))
     p.lap("coarse_refine", t0)
     return _Seed(
         k=float(out.k),
@@ -1173,6 +1260,7 @@ def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
         grid_best=best,
         rival_share=rival,
         rival=alt_seed,
+        oriented=ori_seed,
     )
 
 
@@ -1466,7 +1554,8 @@ def fit_refine(
     p = _problem(gray, camera, ends_px, ranges_m, model, click_sigma_px, roll_deg, pitch_deg)
     seed = _coarse_seed(p, grid_ratio)  # 1-3: coarse seed and a distinct coarse rival
     reach = max(HYP_REACH_MIN_PX, 4.0 * coarse_factor(*gray.shape[::-1]))
-    fine, station_tiles, k_s, e_s = _fine_stage(p, seed, reach)  # 4
+    fine, station_tiles, k_s, e_s, ori = _fine_stage(p, seed, reach)  # 4
+    seed = dataclasses.replace(seed, oriented=ori)
     hyps = _hypotheses(p, fine, seed, k_s, e_s, reach)  # 5
     t0 = time.perf_counter()
     choice = choose(hyps)
@@ -1522,6 +1611,8 @@ def _fine_stage(p: _Problem, seed, reach: float):
     seed_curves = [p.curve(seed.k, seed.ends_px)]
     if seed.rival is not None:
         seed_curves.append(p.curve(*seed.rival))
+    if seed.oriented is not None:
+        seed_curves.append(p.curve(*seed.oriented))
     t0 = time.perf_counter()
     band_map = _fine_maps(p, seed_curves, reach)
     n_fine = n_samples_for(W, H, FINE_SPACING_PX)
@@ -1529,11 +1620,15 @@ def _fine_stage(p: _Problem, seed, reach: float):
         station_job = pool.submit(band_map, STATION_SIGMA_PX)
         loc_job = pool.submit(band_map, STATION_SIGMA_PX, 0.0)
         k_s, e_s = seed.k, seed.ends_px
+        ori = seed.oriented
         for s_px in FINE_SIGMAS_PX:
             tm, p.timings[f"fine_evidence_{s_px:g}px"] = band_map(s_px)
             t0 = time.perf_counter()
             out = p.bfgs(tiled_maps(tm), k_s, e_s, n_fine, s_px)
             k_s, e_s = float(out.k), np.asarray(out.ends_px)
+            if ori is not None:  # the oriented start, refined the same way
+                o = p.bfgs(tiled_maps(tm), ori[0], ori[1], n_fine, s_px)
+                ori = (float(o.k), np.asarray(o.ends_px))
             t0 = p.lap(f"fine_refine_{s_px:g}px", t0)
         tm, spent = station_job.result()
         tm_loc, spent_loc = loc_job.result()
@@ -1541,7 +1636,7 @@ def _fine_stage(p: _Problem, seed, reach: float):
     p.timings[f"localisation_map_{STATION_SIGMA_PX:g}px (thread)"] = spent_loc
     p.lap(f"fine_evidence_{STATION_SIGMA_PX:g}px (waited)", t0)
     p.timings[f"fine_evidence_{STATION_SIGMA_PX:g}px (thread)"] = spent
-    return tiled_maps(tm), tm, k_s, e_s
+    return tiled_maps(tm), tm, k_s, e_s, ori
 
 
 def _hypotheses(p: _Problem, fine: Maps, seed, k_s: float, e_s, reach: float) -> list[Hypothesis]:
@@ -1558,6 +1653,14 @@ def _hypotheses(p: _Problem, fine: Maps, seed, k_s: float, e_s, reach: float) ->
         starts.append((seed.rival[0], seed.rival[1], "rival"))
     for ends in (np.asarray(p.span.ends_px), e_s):
         starts += [(k, ends, "sweep") for k in _sweep_seeds(p, fine, k_s, ends, reach)]
+    if seed.oriented is not None:
+        # The oriented start (refined as the seed was) and the ridges beside
+        # it, as for the seed.
+        k_o, e_o = seed.oriented
+        if all(curves_apart_px(p.curve(k_o, e_o), h.curve_px) >= 0.5 for h in hyps):
+            hyps.append(_hypothesis(p, fine, k_o, e_o, "oriented"))
+        for ends in (np.asarray(p.span.ends_px), e_o):
+            starts += [(k, ends, "sweep") for k in _sweep_seeds(p, fine, k_o, ends, reach)]
     for k, ends, source in starts:
         if any(curves_apart_px(p.curve(k, ends), h.curve_px) < 0.5 for h in hyps):
             continue  # starts on a curve already refined

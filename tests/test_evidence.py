@@ -137,3 +137,17 @@ def test_tiles_near_points_covers_band():
     rows = set(keys[:, 0].tolist())
     assert rows <= {4, 5}
     assert set(keys[:, 1].tolist()) == set(range(0, 15))
+
+
+def test_line_derivatives_give_the_ridge_response_across_the_lines_own_normal():
+    # Across its own normal the oriented strength of a line is the isotropic
+    # ridge response (both are the Hessian's largest eigenvalue minus the
+    # edge penalty); along it (normal rotated 90 degrees) it is ~0.
+    img = _line_image(contrast=40.0, width=0.8)
+    hxx, hxy, hyy, pen = ev.line_derivatives(img, 1.2)
+    iso = ev.ridge_response(img, 1.2)
+    across = np.maximum(np.abs(hyy) - pen, 0.0)  # normal (0, 1): the line is horizontal
+    along = np.maximum(np.abs(hxx) - pen, 0.0)  # normal (1, 0)
+    np.testing.assert_allclose(across[95:106, 150], iso[95:106, 150], rtol=1e-3, atol=1e-3)
+    assert along[95:106, 150].max() < 0.05 * iso[95:106, 150].max()
+    assert np.all(np.abs(hxy[95:106, 150]) < 1e-3 * iso[95:106, 150].max())

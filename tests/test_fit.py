@@ -325,3 +325,28 @@ def test_an_end_zone_is_named_in_the_message_without_an_interval_too():
     m = sagjax.measure(dict(scene.record, image="x.jpg"), image=decode(scene))
     assert m.status == "ok" and m.diagnostics["end_zones"] == [2], m.message
     assert "next to end 2 the wire runs beside the curve" in m.message, m.message
+
+
+def test_the_coarse_grid_counts_only_lines_along_the_curve():
+    # A faint wire along one curve; strong texture across another (short
+    # lines at right angles to it, as the ridges of a cloud or of foliage cut
+    # a deep curve): the isotropic ridge map prefers the texture, the grid's
+    # oriented strength (`OrientedMaps`) the wire.
+    H, W = 300, 400
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
+    img = 180.0 - 5.0 * np.exp(-0.5 * ((yy - 80.0) / 0.8) ** 2)
+    stripes = (np.abs(yy - 200.0) < 12.0) & (np.mod(xx, 4.0) < 1.0)
+    noise = np.random.default_rng(3).normal(0.0, 1.5, (H, W))  # sets the map's saturation
+    img = np.asarray(img - 45.0 * stripes + noise, np.float32)
+    iso = RF.dense_maps(sagjax._evidence.ridge_response(img, RF.COARSE_SIGMA_PX), 1.0)
+    oriented = RF.oriented_maps(img, 1.0, RF.COARSE_SIGMA_PX, float(iso.sat))
+    x = np.linspace(20.0, W - 20.0, 300)
+
+    def along(y):
+        return jnp.asarray(np.stack([x, np.full_like(x, y)], axis=1))
+
+    wire, texture = along(80.0), along(200.0)
+    assert float(RF.curve_fitness(iso, texture)) > float(RF.curve_fitness(iso, wire))
+    assert float(RF.oriented_curve_fitness(oriented, wire)) > 3.0 * float(
+        RF.oriented_curve_fitness(oriented, texture)
+    )
