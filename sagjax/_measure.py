@@ -317,6 +317,9 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
             # Neighbours the station map does not resolve, fitted on the
             # two-line centres and judged by the clicks (rule 4).
             "close_rivals": choice.detail.get("close_rivals"),
+            # Where the first pass found no wire and a second one started
+            # from the oriented grid's best: that pass's status and reason.
+            "first_pass": choice.detail.get("first_pass"),
             "clutter_rate": choice.detail.get("clutter_rate"),
             "line_width_m": choice.detail.get("line_width_m"),
             "own_segment_snr": choice.detail.get("own_segment_snr"),

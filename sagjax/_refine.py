@@ -279,9 +279,14 @@ def oriented_maps(small: np.ndarray, scale: float, sigma_px: float, sat: float) 
 
 
 def oriented_curve_fitness(om: OrientedMaps, pts_px: jax.Array) -> jax.Array:
-    """`curve_fitness` with the line strength across the curve's own normal
-    (central differences of the polyline; a repeated padding point weighs
-    nothing, as there)."""
+    """The line strength across the curve's own normal (central differences
+    of the polyline), saturated as `curve_fitness` is: its median over
+    `N_SEGMENTS` equal parts of the curve of each part's mean (a repeated
+    padding point weighs nothing). The median, not the mean: a wire answers
+    along its whole length, while a curve that touches a skyline or a field
+    edge over a few parts collects that edge's strength in the mean (family
+    2 seed 37 #10: the mean, on this map too, preferred a deep curve tangent
+    to the horizon, ratio 0.22, to the faint wire at 0.05)."""
     tangent = jnp.gradient(pts_px, axis=0)
     norm = jnp.sqrt(jnp.maximum(jnp.sum(tangent**2, axis=1, keepdims=True), 1e-18))
     tangent = tangent / norm
@@ -290,7 +295,11 @@ def oriented_curve_fitness(om: OrientedMaps, pts_px: jax.Array) -> jax.Array:
     d2 = jnp.sum(jnp.diff(pts_px, axis=0) ** 2, axis=1)
     seg = jnp.where(d2 > 0, jnp.sqrt(jnp.where(d2 > 0, d2, 1.0)), 0.0)
     w = jnp.concatenate([seg[:1], seg[1:] + seg[:-1], seg[-1:]]) * 0.5
-    return jnp.sum(vals * w) / jnp.maximum(jnp.sum(w), 1e-9)
+    along = (jnp.cumsum(w) - 0.5 * w) / jnp.maximum(jnp.sum(w), 1e-9)
+    part = jnp.clip((along * N_SEGMENTS).astype(jnp.int32), 0, N_SEGMENTS - 1)
+    sums = jax.ops.segment_sum(vals * w, part, num_segments=N_SEGMENTS)
+    weights = jax.ops.segment_sum(w, part, num_segments=N_SEGMENTS)
+    return jnp.median(sums / jnp.maximum(weights, 1e-9))
 
 
 class Span(eqx.Module):
@@ -1194,7 +1203,9 @@ class _Seed:
     grid_best: int
     rival_share: float
     rival: tuple | None  # (k, ends) of a distinct coarse rival, refined
-    oriented: tuple | None = None  # (k, ends) from the oriented grid's best, where distinct
+    # (k, ends) of the oriented grid's best, refined: one more start in a
+    # second pass (`_oriented_start`; None: first pass).
+    oriented: tuple | None = None
 
 
 def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
@@ -1204,9 +1215,6 @@ def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
     H, W = p.gray.shape
     small, f = _reduce(p.gray)
     coarse = dense_maps(ev.ridge_response(small, COARSE_SIGMA_PX), f)
-    # Lines along the curve only, for one more start (`oriented_maps`); every
-    # start's BFGS climbs the isotropic map, which is smooth in k.
-    oriented = oriented_maps(small, f, COARSE_SIGMA_PX, float(coarse.sat))
     t0 = p.lap("coarse_evidence", t0)
     ratios = GRID_RATIO if grid_ratio is None else np.asarray(grid_ratio)
     k_grid = k_from_sag_ratio(p.model, ratios, p.q)
@@ -1214,11 +1222,6 @@ def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
     J = np.asarray(
         grid_fitness(
             p.model, p.camera, p.span, coarse, _aot.to_device(k_grid), curve_samples(n_coarse)
-        )
-    )
-    J_or = np.asarray(
-        oriented_grid_fitness(
-            p.model, p.camera, p.span, oriented, _aot.to_device(k_grid), curve_samples(n_coarse)
         )
     )
     best = int(np.argmax(J))
@@ -1238,17 +1241,6 @@ def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
             if float(alt.fitness) > float(out.fitness):
                 out, alt = alt, out
             alt_seed = (float(alt.k), np.asarray(alt.ends_px))
-    # The oriented grid's best is one more start, not a replacement: where it
-    # differs from the seed and the rival, it gets its own hypotheses.
-    best_or = int(np.argmax(J_or))
-    ori = p.bfgs(coarse, k_grid[best_or], clicked, n_coarse, COARSE_SIGMA_PX * f)
-    co = p.curve(ori.k, ori.ends_px, n_coarse)
-    known = [p.curve(out.k, out.ends_px, n_coarse)]
-    if alt_seed is not None:
-        known.append(p.curve(*alt_seed, n_coarse))
-    ori_seed = None
-    if all(np.sqrt(np.mean(np.sum((co - c) ** 2, axis=1))) > 2.0 * f for c in known):
-        ori_seed = (float(ori.k), np.asarray(ori.ends_px))
     p.lap("coarse_refine", t0)
     return _Seed(
         k=float(out.k),
@@ -1260,8 +1252,43 @@ def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
         grid_best=best,
         rival_share=rival,
         rival=alt_seed,
-        oriented=ori_seed,
     )
+
+
+# The first pass's refusals that a second start may answer: no curve near the
+# isotropic grid's choice lies on a wire along its length.
+SECOND_PASS_REASONS = ("no_wire", "partial")
+
+
+def _oriented_start(p: _Problem, seed: _Seed, hyps) -> tuple | None:
+    """(k, ends) of the oriented grid's best (`OrientedMaps`), refined on the
+    reduced photo's isotropic map like the seed, where it lies farther than
+    2 reduced px RMS from the seed, its rival and every first-pass hypothesis;
+    None otherwise (a second pass from there would find the same curves)."""
+    t0 = time.perf_counter()
+    H, W = p.gray.shape
+    small, f = _reduce(p.gray)
+    coarse = dense_maps(ev.ridge_response(small, COARSE_SIGMA_PX), f)
+    oriented = oriented_maps(small, f, COARSE_SIGMA_PX, float(coarse.sat))
+    n_coarse = n_samples_for(int(W / f), int(H / f), COARSE_SPACING_PX)
+    J_or = np.asarray(
+        oriented_grid_fitness(
+            p.model, p.camera, p.span, oriented, _aot.to_device(seed.grid_k), curve_samples(n_coarse)
+        )
+    )
+    clicked = np.asarray(p.span.ends_px)
+    ori = p.bfgs(coarse, seed.grid_k[int(np.argmax(J_or))], clicked, n_coarse, COARSE_SIGMA_PX * f)
+    p.lap("oriented_start", t0)
+    start = (float(ori.k), np.asarray(ori.ends_px))
+    known = [(seed.k, seed.ends_px)] + ([seed.rival] if seed.rival is not None else [])
+    known += [(h.k, h.ends_px) for h in hyps]
+    co = p.curve(*start, n_coarse)
+    if all(
+        np.sqrt(np.mean(np.sum((co - p.curve(k, e, n_coarse)) ** 2, axis=1))) > 2.0 * f
+        for k, e in known
+    ):
+        return start
+    return None
 
 
 def _fine_maps(p: _Problem, curves_px: list[np.ndarray], reach_px: float):
@@ -1554,6 +1581,30 @@ def fit_refine(
     p = _problem(gray, camera, ends_px, ranges_m, model, click_sigma_px, roll_deg, pitch_deg)
     seed = _coarse_seed(p, grid_ratio)  # 1-3: coarse seed and a distinct coarse rival
     reach = max(HYP_REACH_MIN_PX, 4.0 * coarse_factor(*gray.shape[::-1]))
+    stage = _judge(p, seed, reach)  # 4-6
+    # 7. A first pass that found no wire near the isotropic grid's choice may
+    # have been led off by texture: a deep curve through a cumulus or hazy
+    # sky collects the isotropic map's answer to texture of every orientation
+    # (family 2 seed 30 #5, #12, #77: the grid's best 300-380 px off a faint
+    # wire). The oriented grid's best (only lines along the curve count) is
+    # then one more start, beside the first pass's: a second pass, judged by
+    # the same rule. Only after such a refusal: every other answer stays the
+    # first pass's (variants O and O2, which changed every scene's hypothesis
+    # set, made new wrong answers elsewhere: benchmarks/results/experiments/
+    # oriented_grid_session16.md).
+    first = stage[3]
+    if first.reason in SECOND_PASS_REASONS:
+        start = _oriented_start(p, seed, stage[2])
+        if start is not None:
+            seed = dataclasses.replace(seed, oriented=start)
+            stage = _judge(p, seed, reach)
+            stage[3].detail["first_pass"] = {"status": first.status, "reason": first.reason}
+    return _refine_fit(p, seed, *stage)
+
+
+def _judge(p: _Problem, seed: _Seed, reach: float):
+    """Steps 4-6 from `seed`: (fine maps, their TiledMap, hypotheses,
+    choice, surroundings)."""
     fine, station_tiles, k_s, e_s, ori = _fine_stage(p, seed, reach)  # 4
     seed = dataclasses.replace(seed, oriented=ori)
     hyps = _hypotheses(p, fine, seed, k_s, e_s, reach)  # 5
@@ -1575,7 +1626,7 @@ def fit_refine(
             close_line_rivals(p, win, around["merge_tests"]),
         )
     p.lap("surroundings", t0)
-    return _refine_fit(p, seed, fine, station_tiles, hyps, choice, around)
+    return fine, station_tiles, hyps, choice, around
 
 
 def _problem(gray, camera, ends_px, ranges_m, model, click_sigma_px, roll_deg, pitch_deg):
