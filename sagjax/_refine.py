@@ -28,6 +28,14 @@ Data flow (coarse to fine):
    curves that lie on a wire along their length; the winner must win
    clearly, and its own checks are in units of the wire's line-spread std
    measured in the photo (`wire_profile`).
+8. A second pass, only where the first found no curve on a wire along its
+   length (`no_evidence` "no_wire" or `partial_evidence`): the grid's best
+   by the line strength ACROSS each curve's own normal, median over the
+   curve's parts (`OrientedMaps`, `oriented_curve_fitness`), is one more
+   start, and steps 4-7 run again with it beside the first pass's starts.
+   Texture of every orientation (cloud, foliage) and a skyline a deep curve
+   touches lead the isotropic mean off a faint wire; they do not lead this
+   ranking. The answer then says so (`diagnostics["first_pass"]`).
 
 The fitness is the arc-length-weighted mean of the bilinearly sampled ridge
 response along the projected curve, so curves of different image lengths

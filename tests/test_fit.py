@@ -350,3 +350,43 @@ def test_the_coarse_grid_counts_only_lines_along_the_curve():
     assert float(RF.oriented_curve_fitness(oriented, wire)) > 3.0 * float(
         RF.oriented_curve_fitness(oriented, texture)
     )
+
+
+def test_a_curve_touching_a_strong_line_does_not_lead_the_oriented_grid():
+    # A faint wire along one curve; a strong line that another curve only
+    # touches over a few of its parts (a deep curve tangent to a skyline or a
+    # field edge). The isotropic grid's mean prefers the touching curve; the
+    # oriented strength's median over the parts, which the second pass's
+    # start is ranked by, the wire.
+    H, W = 300, 400
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
+    img = 180.0 - 1.0 * np.exp(-0.5 * ((yy - 80.0) / 0.8) ** 2)
+    img -= 60.0 * np.exp(-0.5 * ((yy - 250.0) / 0.8) ** 2)
+    img += np.random.default_rng(4).normal(0.0, 1.5, (H, W))
+    img = np.asarray(img, np.float32)
+    iso = RF.dense_maps(sagjax._evidence.ridge_response(img, RF.COARSE_SIGMA_PX), 1.0)
+    oriented = RF.oriented_maps(img, 1.0, RF.COARSE_SIGMA_PX, float(iso.sat))
+    x = np.linspace(20.0, W - 20.0, 600)
+    wire = jnp.asarray(np.stack([x, np.full_like(x, 80.0)], axis=1))
+    # A parabola whose vertex touches the line at y = 250.
+    deep = jnp.asarray(np.stack([x, 250.0 - 0.004 * (x - W / 2) ** 2], axis=1))
+    assert float(RF.curve_fitness(iso, deep)) > float(RF.curve_fitness(iso, wire))
+    assert float(RF.oriented_curve_fitness(oriented, wire)) > 10.0 * float(
+        RF.oriented_curve_fitness(oriented, deep)
+    )
+
+
+def test_a_second_pass_from_the_oriented_grid_finds_the_wire_the_first_pass_missed():
+    # Family 2 seed 30 #77 (8 MP, a faint wire under a cumulus sky): the
+    # isotropic grid's best is a deep curve through the cloud texture, ~300 px
+    # off the wire, and the first pass finds no wire near it. The second
+    # pass, from the oriented grid's best, measures the wire.
+    from sagjax.synth import family2
+
+    spec = family2.family2_set(78, seed=30)[77]
+    scene = family2.render_family2(spec, seed=100003 * 30 + 77)
+    m = sagjax.measure(dict(scene.record, image="x.jpg"), image=decode(scene), uncertainty="none")
+    assert m.diagnostics["first_pass"] == {"status": "no_evidence", "reason": "no_wire"}
+    assert m.status == "ok", m.message
+    assert curve_rms_px(m.curve_px, scene.truth["centreline_px"]) < 0.5
+    assert abs(m.sag_m / scene.truth["sag_m"] - 1) < 5e-3
