@@ -1207,6 +1207,9 @@ class _Seed:
     fitness_seed_coarse: float
     grid_ratio: np.ndarray
     grid_k: np.ndarray
+    # The grid that seeded the answer: the isotropic one, or in a second
+    # pass the oriented one (`_oriented_start`); its best on the range's
+    # edge makes an ok answer `at_grid_edge`.
     grid_fitness: np.ndarray
     grid_best: int
     rival_share: float
@@ -1268,11 +1271,13 @@ def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
 SECOND_PASS_REASONS = ("no_wire", "partial")
 
 
-def _oriented_start(p: _Problem, seed: _Seed, hyps) -> tuple | None:
-    """(k, ends) of the oriented grid's best (`OrientedMaps`), refined on the
-    reduced photo's isotropic map like the seed, where it lies farther than
-    2 reduced px RMS from the seed, its rival and every first-pass hypothesis;
-    None otherwise (a second pass from there would find the same curves)."""
+def _oriented_start(p: _Problem, seed: _Seed, hyps) -> _Seed | None:
+    """`seed` for a second pass: the oriented grid's best (`OrientedMaps`),
+    refined on the reduced photo's isotropic map like the seed, as one more
+    start (`_Seed.oriented`), and that grid as the one the answer's grid
+    diagnostics and `at_grid_edge` refer to. None where that start lies
+    within 2 reduced px RMS of the seed, its rival or a first-pass
+    hypothesis: a second pass from there would find the same curves."""
     t0 = time.perf_counter()
     H, W = p.gray.shape
     small, f = _reduce(p.gray)
@@ -1281,11 +1286,17 @@ def _oriented_start(p: _Problem, seed: _Seed, hyps) -> tuple | None:
     n_coarse = n_samples_for(int(W / f), int(H / f), COARSE_SPACING_PX)
     J_or = np.asarray(
         oriented_grid_fitness(
-            p.model, p.camera, p.span, oriented, _aot.to_device(seed.grid_k), curve_samples(n_coarse)
+            p.model,
+            p.camera,
+            p.span,
+            oriented,
+            _aot.to_device(seed.grid_k),
+            curve_samples(n_coarse),
         )
     )
+    best = int(np.argmax(J_or))
     clicked = np.asarray(p.span.ends_px)
-    ori = p.bfgs(coarse, seed.grid_k[int(np.argmax(J_or))], clicked, n_coarse, COARSE_SIGMA_PX * f)
+    ori = p.bfgs(coarse, seed.grid_k[best], clicked, n_coarse, COARSE_SIGMA_PX * f)
     p.lap("oriented_start", t0)
     start = (float(ori.k), np.asarray(ori.ends_px))
     known = [(seed.k, seed.ends_px)] + ([seed.rival] if seed.rival is not None else [])
@@ -1295,7 +1306,7 @@ def _oriented_start(p: _Problem, seed: _Seed, hyps) -> tuple | None:
         np.sqrt(np.mean(np.sum((co - p.curve(k, e, n_coarse)) ** 2, axis=1))) > 2.0 * f
         for k, e in known
     ):
-        return start
+        return dataclasses.replace(seed, oriented=start, grid_fitness=J_or, grid_best=best)
     return None
 
 
@@ -1601,12 +1612,11 @@ def fit_refine(
     # set, made new wrong answers elsewhere: benchmarks/results/experiments/
     # oriented_grid_session16.md).
     first = stage[3]
-    if first.reason in SECOND_PASS_REASONS:
-        start = _oriented_start(p, seed, stage[2])
-        if start is not None:
-            seed = dataclasses.replace(seed, oriented=start)
-            stage = _judge(p, seed, reach)
-            stage[3].detail["first_pass"] = {"status": first.status, "reason": first.reason}
+    second = _oriented_start(p, seed, stage[2]) if first.reason in SECOND_PASS_REASONS else None
+    if second is not None:
+        seed = second
+        stage = _judge(p, seed, reach)
+        stage[3].detail["first_pass"] = {"status": first.status, "reason": first.reason}
     return _refine_fit(p, seed, *stage)
 
 

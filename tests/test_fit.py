@@ -376,17 +376,36 @@ def test_a_curve_touching_a_strong_line_does_not_lead_the_oriented_grid():
     )
 
 
-def test_a_second_pass_from_the_oriented_grid_finds_the_wire_the_first_pass_missed():
-    # Family 2 seed 30 #77 (8 MP, a faint wire under a cumulus sky): the
-    # isotropic grid's best is a deep curve through the cloud texture, ~300 px
-    # off the wire, and the first pass finds no wire near it. The second
-    # pass, from the oriented grid's best, measures the wire.
+def _family2_measured(set_seed: int, i: int):
+    """(scene, measurement) of family 2's scene i of set `set_seed`, rendered
+    and measured as benchmarks/families.py does."""
     from sagjax.synth import family2
 
-    spec = family2.family2_set(78, seed=30)[77]
-    scene = family2.render_family2(spec, seed=100003 * 30 + 77)
-    m = sagjax.measure(dict(scene.record, image="x.jpg"), image=decode(scene), uncertainty="none")
-    assert m.diagnostics["first_pass"] == {"status": "no_evidence", "reason": "no_wire"}
+    spec = family2.family2_set(i + 1, seed=set_seed)[i]
+    scene = family2.render_family2(spec, seed=100003 * set_seed + i)
+    rec = dict(scene.record, image="x.jpg")
+    return scene, sagjax.measure(rec, image=decode(scene), uncertainty="none")
+
+
+@pytest.mark.parametrize(
+    "set_seed, i, first",
+    [
+        # 8 MP, a faint wire under a cumulus sky: the isotropic grid's best is
+        # a deep curve through the cloud texture, ~300 px off the wire.
+        (30, 77, ("no_evidence", "no_wire")),
+        # 12 MP, overcast: the isotropic grid's best is on the range's edge
+        # (sag/span 0.3), the wire at 0.05. The answer is judged on the grid
+        # that seeded it, so it is not `at_grid_edge`.
+        (43, 73, ("partial_evidence", "partial")),
+    ],
+)
+def test_a_second_pass_from_the_oriented_grid_finds_the_wire_the_first_pass_missed(
+    set_seed, i, first
+):
+    # The first pass finds no wire near the isotropic grid's choice; the
+    # second, from the oriented grid's best, measures the wire.
+    scene, m = _family2_measured(set_seed, i)
+    assert m.diagnostics["first_pass"] == dict(zip(("status", "reason"), first, strict=True))
     assert m.status == "ok", m.message
     assert curve_rms_px(m.curve_px, scene.truth["centreline_px"]) < 0.5
     assert abs(m.sag_m / scene.truth["sag_m"] - 1) < 5e-3
