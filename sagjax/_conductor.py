@@ -24,8 +24,7 @@ clicked ends can. The rule, in order:
    `CLICK_MARGIN`: the passing one leads, and the failing one competes
    against it.
    A fainter curve (seen along `FAINTER_SUPPORT` to `MIN_SUPPORT` of its
-   length, beside a wire in at most `MAX_BESIDE_SEGMENTS` segments or
-   preferred by the clicks by `CLICK_MARGIN` or more; or from
+   length, beside a wire in at most `MAX_BESIDE_SEGMENTS` segments; or from
    `NO_EVIDENCE_SUPPORT` on, with tight wire points of its own away from the
    winner: `shows_own_wire`) that fits the clicks better than the winner also
    makes the answer ambiguous: the winner may be a stronger neighbour or a
@@ -532,17 +531,7 @@ def choose(hyps: list[Hypothesis]) -> Choice:
         and (
             (
                 FAINTER_SUPPORT <= support[j] < MIN_SUPPORT
-                and (
-                    np.sum(hyps[j].stations.segments == -1) <= MAX_BESIDE_SEGMENTS
-                    # ... or beside a ridge in more segments where the
-                    # clicks prefer it by CLICK_MARGIN or more: they would
-                    # exclude the winner if it were a wire all along (family
-                    # 2 seed 35 #48 under variant O2: the faint true wire,
-                    # seen along 44 % and beside a ridge in two segments,
-                    # click chi-square 0.05, lost to a neighbour 5 px off at
-                    # 7.4, -3.1 % "ok").
-                    or log_odds[j] <= -CLICK_MARGIN
-                )
+                and np.sum(hyps[j].stations.segments == -1) <= MAX_BESIDE_SEGMENTS
             )
             or (
                 NO_EVIDENCE_SUPPORT <= support[j] < FAINTER_SUPPORT

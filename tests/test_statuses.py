@@ -382,13 +382,6 @@ def test_choose_on_hand_made_hypotheses():
     # ... but not one that fits them worse, nor one beside a wire in two segments.
     assert C.choose([near_clicks, hyp(0.5, [0.9, 0.9])]).status == R.OK
     assert C.choose([near_clicks, hyp(0.5, [0.3, 0.3], beside=2)]).status == R.OK
-    # ... unless the clicks prefer it by CLICK_MARGIN or more: they would
-    # exclude the winner if it were a wire all along (log-odds -3.6 here,
-    # -1.65 for the one after).
-    off_clicks = hyp(1.0, [1.9, 1.9])
-    ch = C.choose([off_clicks, hyp(0.45, [0.1, 0.1], beside=2)])
-    assert (ch.status, ch.reason, ch.index) == (R.AMBIGUOUS, "fainter_rival", 0)
-    assert C.choose([off_clicks, hyp(0.45, [1.4, 1.4], beside=2)]).status == R.OK
     # A curve on a wire but beside a ridge in two segments still competes: if
     # the clicks prefer it, the answer is not the other wire. Within
     # CLICK_MARGIN of a curve that passes its checks, the passing one leads
