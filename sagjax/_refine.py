@@ -258,10 +258,12 @@ class OrientedMaps(eqx.Module):
     seed 30 #5, #12, #77: the grid's best at sag ratios 0.24-0.30 for wires
     at 0.02-0.07, curves 300-380 px off; every hypothesis was then swept
     near the cloud). Only lines that run along the curve count here; the
-    grid's best by this measure is one more start (`_Seed.oriented`), beside
-    the isotropic seed and rival, not a replacement (variant O, which
-    replaced them, lost the rivals behind some refusals:
-    benchmarks/results/experiments/oriented_grid_session16.md)."""
+    grid's best by this measure is one more start (`_Seed.oriented`) in a
+    second pass after a refusal for want of a wire, beside the isotropic
+    seed and rival, not a replacement (variant O, which replaced them, lost
+    the rivals behind some refusals, and O2, which added it in every scene,
+    made a new wrong answer: benchmarks/results/experiments/
+    oriented_grid_session16.md, second_pass_session18.md)."""
 
     hxx: Maps
     hxy: Maps
@@ -1596,28 +1598,28 @@ def fit_refine(
 ) -> RefineFit:
     """Coarse-to-fine fit with conductor hypotheses (module docstring), in
     the stages below: seed, full-resolution maps, hypotheses, choice,
-    surroundings. Call inside `jax.enable_x64(True)`."""
+    surroundings, and a second pass after a refusal for want of a wire.
+    Call inside `jax.enable_x64(True)`."""
     p = _problem(gray, camera, ends_px, ranges_m, model, click_sigma_px, roll_deg, pitch_deg)
     seed = _coarse_seed(p, grid_ratio)  # 1-3: coarse seed and a distinct coarse rival
     reach = max(HYP_REACH_MIN_PX, 4.0 * coarse_factor(*gray.shape[::-1]))
-    stage = _judge(p, seed, reach)  # 4-6
+    fine, tiles, hyps, choice, around = _judge(p, seed, reach)  # 4-6
     # 7. A first pass that found no wire near the isotropic grid's choice may
     # have been led off by texture: a deep curve through a cumulus or hazy
     # sky collects the isotropic map's answer to texture of every orientation
     # (family 2 seed 30 #5, #12, #77: the grid's best 300-380 px off a faint
     # wire). The oriented grid's best (only lines along the curve count) is
     # then one more start, beside the first pass's: a second pass, judged by
-    # the same rule. Only after such a refusal: every other answer stays the
-    # first pass's (variants O and O2, which changed every scene's hypothesis
-    # set, made new wrong answers elsewhere: benchmarks/results/experiments/
-    # oriented_grid_session16.md).
-    first = stage[3]
-    second = _oriented_start(p, seed, stage[2]) if first.reason in SECOND_PASS_REASONS else None
+    # the same rule (module docstring, step 8). Only after such a refusal:
+    # every other answer stays the first pass's (variants O and O2, which
+    # changed every scene's hypothesis set, made new wrong answers elsewhere:
+    # benchmarks/results/experiments/oriented_grid_session16.md).
+    second = _oriented_start(p, seed, hyps) if choice.reason in SECOND_PASS_REASONS else None
     if second is not None:
-        seed = second
-        stage = _judge(p, seed, reach)
-        stage[3].detail["first_pass"] = {"status": first.status, "reason": first.reason}
-    return _refine_fit(p, seed, *stage)
+        first, seed = choice, second
+        fine, tiles, hyps, choice, around = _judge(p, seed, reach)
+        choice.detail["first_pass"] = {"status": first.status, "reason": first.reason}
+    return _refine_fit(p, seed, fine, tiles, hyps, choice, around)
 
 
 def _judge(p: _Problem, seed: _Seed, reach: float):
