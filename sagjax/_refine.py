@@ -28,6 +28,14 @@ Data flow (coarse to fine):
    curves that lie on a wire along their length; the winner must win
    clearly, and its own checks are in units of the wire's line-spread std
    measured in the photo (`wire_profile`).
+8. A second pass, only where the first found no curve on a wire along its
+   length (`no_evidence` "no_wire" or `partial_evidence`): the grid's best
+   by the line strength ACROSS each curve's own normal, median over the
+   curve's parts (`OrientedMaps`, `oriented_curve_fitness`), is one more
+   start, and steps 4-7 run again with it beside the first pass's starts.
+   Texture of every orientation (cloud, foliage) and a skyline a deep curve
+   touches lead the isotropic mean off a faint wire; they do not lead this
+   ranking. The answer then says so (`diagnostics["first_pass"]`).
 
 The fitness is the arc-length-weighted mean of the bilinearly sampled ridge
 response along the projected curve, so curves of different image lengths
@@ -238,6 +246,72 @@ def fitness_of_curve(maps: Maps, curve_px: np.ndarray) -> float:
     return float(_fitness_jit(maps, _aot.to_device(np.pad(curve, ((0, pad), (0, 0)), mode="edge"))))
 
 
+class OrientedMaps(eqx.Module):
+    """The reduced photo's line derivatives (`_evidence.line_derivatives`),
+    each zero-padded like a dense `Maps`: the line strength across a given
+    normal, for the coarse grid.
+
+    The grid ranks whole curves through the clicked ends, and the isotropic
+    ridge map answers to texture of every orientation: behind a long span a
+    cumulus or a hazy sky offers ridges everywhere, and a deep curve through
+    them collected more than a faint wire along its own curve (family 2
+    seed 30 #5, #12, #77: the grid's best at sag ratios 0.24-0.30 for wires
+    at 0.02-0.07, curves 300-380 px off; every hypothesis was then swept
+    near the cloud). Only lines that run along the curve count here; the
+    grid's best by this measure is one more start (`_Seed.oriented`) in a
+    second pass after a refusal for want of a wire, beside the isotropic
+    seed and rival, not a replacement (variant O, which replaced them, lost
+    the rivals behind some refusals, and O2, which added it in every scene,
+    made a new wrong answer: benchmarks/results/experiments/
+    oriented_grid_session16.md, second_pass_session18.md)."""
+
+    hxx: Maps
+    hxy: Maps
+    hyy: Maps
+    penalty: Maps
+    sat: jax.Array
+
+    def strength(self, pts_px, normals):
+        nx, ny = normals[:, 0], normals[:, 1]
+        across = (
+            nx * nx * self.hxx.sample(pts_px)
+            + 2.0 * nx * ny * self.hxy.sample(pts_px)
+            + ny * ny * self.hyy.sample(pts_px)
+        )
+        return jnp.maximum(jnp.abs(across) - self.penalty.sample(pts_px), 0.0)
+
+
+def oriented_maps(small: np.ndarray, scale: float, sigma_px: float, sat: float) -> OrientedMaps:
+    """`OrientedMaps` of the reduced photo `small` (`scale` full px per px),
+    saturated like the isotropic map (`sat`: its `Maps.sat`)."""
+    hxx, hxy, hyy, pen = (dense_maps(d, scale) for d in ev.line_derivatives(small, sigma_px))
+    return OrientedMaps(hxx, hxy, hyy, pen, _aot.to_device(np.float32(sat)))
+
+
+def oriented_curve_fitness(om: OrientedMaps, pts_px: jax.Array) -> jax.Array:
+    """The line strength across the curve's own normal (central differences
+    of the polyline), saturated as `curve_fitness` is: its median over
+    `N_SEGMENTS` equal parts of the curve of each part's mean (a repeated
+    padding point weighs nothing). The median, not the mean: a wire answers
+    along its whole length, while a curve that touches a skyline or a field
+    edge over a few parts collects that edge's strength in the mean (family
+    2 seed 37 #10: the mean, on this map too, preferred a deep curve tangent
+    to the horizon, ratio 0.22, to the faint wire at 0.05)."""
+    tangent = jnp.gradient(pts_px, axis=0)
+    norm = jnp.sqrt(jnp.maximum(jnp.sum(tangent**2, axis=1, keepdims=True), 1e-18))
+    tangent = tangent / norm
+    normals = jnp.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+    vals = om.sat * jnp.tanh(om.strength(pts_px, normals) / om.sat)
+    d2 = jnp.sum(jnp.diff(pts_px, axis=0) ** 2, axis=1)
+    seg = jnp.where(d2 > 0, jnp.sqrt(jnp.where(d2 > 0, d2, 1.0)), 0.0)
+    w = jnp.concatenate([seg[:1], seg[1:] + seg[:-1], seg[-1:]]) * 0.5
+    along = (jnp.cumsum(w) - 0.5 * w) / jnp.maximum(jnp.sum(w), 1e-9)
+    part = jnp.clip((along * N_SEGMENTS).astype(jnp.int32), 0, N_SEGMENTS - 1)
+    sums = jax.ops.segment_sum(vals * w, part, num_segments=N_SEGMENTS)
+    weights = jax.ops.segment_sum(w, part, num_segments=N_SEGMENTS)
+    return jnp.median(sums / jnp.maximum(weights, 1e-9))
+
+
 class Span(eqx.Module):
     """Inputs that fix the curve's image apart from k: clicks, ranges, levelling."""
 
@@ -265,6 +339,18 @@ def grid_fitness(model: str, camera: Camera, span: Span, maps: Maps, k_values, s
     intermediates through memory and runs ~1.7x slower on a CPU)."""
     return jax.lax.map(
         lambda k: curve_fitness(maps, span_curve(model, camera, span, k, samples)),
+        k_values,
+        batch_size=GRID_BATCH,
+    )
+
+
+@_aot.jit(static_argnames=("model",))
+def oriented_grid_fitness(
+    model: str, camera: Camera, span: Span, om: OrientedMaps, k_values, samples: Samples
+):
+    """`grid_fitness` on `OrientedMaps`: the coarse grid's ranking."""
+    return jax.lax.map(
+        lambda k: oriented_curve_fitness(om, span_curve(model, camera, span, k, samples)),
         k_values,
         batch_size=GRID_BATCH,
     )
@@ -1123,10 +1209,16 @@ class _Seed:
     fitness_seed_coarse: float
     grid_ratio: np.ndarray
     grid_k: np.ndarray
+    # The grid that seeded the answer: the isotropic one, or in a second
+    # pass the oriented one (`_oriented_start`); its best on the range's
+    # edge makes an ok answer `at_grid_edge`.
     grid_fitness: np.ndarray
     grid_best: int
     rival_share: float
     rival: tuple | None  # (k, ends) of a distinct coarse rival, refined
+    # (k, ends) of the oriented grid's best, refined: one more start in a
+    # second pass (`_oriented_start`; None: first pass).
+    oriented: tuple | None = None
 
 
 def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
@@ -1174,6 +1266,50 @@ def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
         rival_share=rival,
         rival=alt_seed,
     )
+
+
+# The first pass's refusals that a second start may answer: no curve near the
+# isotropic grid's choice lies on a wire along its length.
+SECOND_PASS_REASONS = ("no_wire", "partial")
+
+
+def _oriented_start(p: _Problem, seed: _Seed, hyps) -> _Seed | None:
+    """`seed` for a second pass: the oriented grid's best (`OrientedMaps`),
+    refined on the reduced photo's isotropic map like the seed, as one more
+    start (`_Seed.oriented`), and that grid as the one the answer's grid
+    diagnostics and `at_grid_edge` refer to. None where that start lies
+    within 2 reduced px RMS of the seed, its rival or a first-pass
+    hypothesis: a second pass from there would find the same curves."""
+    t0 = time.perf_counter()
+    H, W = p.gray.shape
+    small, f = _reduce(p.gray)
+    coarse = dense_maps(ev.ridge_response(small, COARSE_SIGMA_PX), f)
+    oriented = oriented_maps(small, f, COARSE_SIGMA_PX, float(coarse.sat))
+    n_coarse = n_samples_for(int(W / f), int(H / f), COARSE_SPACING_PX)
+    J_or = np.asarray(
+        oriented_grid_fitness(
+            p.model,
+            p.camera,
+            p.span,
+            oriented,
+            _aot.to_device(seed.grid_k),
+            curve_samples(n_coarse),
+        )
+    )
+    best = int(np.argmax(J_or))
+    clicked = np.asarray(p.span.ends_px)
+    ori = p.bfgs(coarse, seed.grid_k[best], clicked, n_coarse, COARSE_SIGMA_PX * f)
+    p.lap("oriented_start", t0)
+    start = (float(ori.k), np.asarray(ori.ends_px))
+    known = [(seed.k, seed.ends_px)] + ([seed.rival] if seed.rival is not None else [])
+    known += [(h.k, h.ends_px) for h in hyps]
+    co = p.curve(*start, n_coarse)
+    if all(
+        np.sqrt(np.mean(np.sum((co - p.curve(k, e, n_coarse)) ** 2, axis=1))) > 2.0 * f
+        for k, e in known
+    ):
+        return dataclasses.replace(seed, oriented=start, grid_fitness=J_or, grid_best=best)
+    return None
 
 
 def _fine_maps(p: _Problem, curves_px: list[np.ndarray], reach_px: float):
@@ -1462,11 +1598,35 @@ def fit_refine(
 ) -> RefineFit:
     """Coarse-to-fine fit with conductor hypotheses (module docstring), in
     the stages below: seed, full-resolution maps, hypotheses, choice,
-    surroundings. Call inside `jax.enable_x64(True)`."""
+    surroundings, and a second pass after a refusal for want of a wire.
+    Call inside `jax.enable_x64(True)`."""
     p = _problem(gray, camera, ends_px, ranges_m, model, click_sigma_px, roll_deg, pitch_deg)
     seed = _coarse_seed(p, grid_ratio)  # 1-3: coarse seed and a distinct coarse rival
     reach = max(HYP_REACH_MIN_PX, 4.0 * coarse_factor(*gray.shape[::-1]))
-    fine, station_tiles, k_s, e_s = _fine_stage(p, seed, reach)  # 4
+    fine, tiles, hyps, choice, around = _judge(p, seed, reach)  # 4-6
+    # 7. A first pass that found no wire near the isotropic grid's choice may
+    # have been led off by texture: a deep curve through a cumulus or hazy
+    # sky collects the isotropic map's answer to texture of every orientation
+    # (family 2 seed 30 #5, #12, #77: the grid's best 300-380 px off a faint
+    # wire). The oriented grid's best (only lines along the curve count) is
+    # then one more start, beside the first pass's: a second pass, judged by
+    # the same rule (module docstring, step 8). Only after such a refusal:
+    # every other answer stays the first pass's (variants O and O2, which
+    # changed every scene's hypothesis set, made new wrong answers elsewhere:
+    # benchmarks/results/experiments/oriented_grid_session16.md).
+    second = _oriented_start(p, seed, hyps) if choice.reason in SECOND_PASS_REASONS else None
+    if second is not None:
+        first, seed = choice, second
+        fine, tiles, hyps, choice, around = _judge(p, seed, reach)
+        choice.detail["first_pass"] = {"status": first.status, "reason": first.reason}
+    return _refine_fit(p, seed, fine, tiles, hyps, choice, around)
+
+
+def _judge(p: _Problem, seed: _Seed, reach: float):
+    """Steps 4-6 from `seed`: (fine maps, their TiledMap, hypotheses,
+    choice, surroundings)."""
+    fine, station_tiles, k_s, e_s, ori = _fine_stage(p, seed, reach)  # 4
+    seed = dataclasses.replace(seed, oriented=ori)
     hyps = _hypotheses(p, fine, seed, k_s, e_s, reach)  # 5
     t0 = time.perf_counter()
     choice = choose(hyps)
@@ -1486,7 +1646,7 @@ def fit_refine(
             close_line_rivals(p, win, around["merge_tests"]),
         )
     p.lap("surroundings", t0)
-    return _refine_fit(p, seed, fine, station_tiles, hyps, choice, around)
+    return fine, station_tiles, hyps, choice, around
 
 
 def _problem(gray, camera, ends_px, ranges_m, model, click_sigma_px, roll_deg, pitch_deg):
@@ -1522,6 +1682,8 @@ def _fine_stage(p: _Problem, seed, reach: float):
     seed_curves = [p.curve(seed.k, seed.ends_px)]
     if seed.rival is not None:
         seed_curves.append(p.curve(*seed.rival))
+    if seed.oriented is not None:
+        seed_curves.append(p.curve(*seed.oriented))
     t0 = time.perf_counter()
     band_map = _fine_maps(p, seed_curves, reach)
     n_fine = n_samples_for(W, H, FINE_SPACING_PX)
@@ -1529,11 +1691,15 @@ def _fine_stage(p: _Problem, seed, reach: float):
         station_job = pool.submit(band_map, STATION_SIGMA_PX)
         loc_job = pool.submit(band_map, STATION_SIGMA_PX, 0.0)
         k_s, e_s = seed.k, seed.ends_px
+        ori = seed.oriented
         for s_px in FINE_SIGMAS_PX:
             tm, p.timings[f"fine_evidence_{s_px:g}px"] = band_map(s_px)
             t0 = time.perf_counter()
             out = p.bfgs(tiled_maps(tm), k_s, e_s, n_fine, s_px)
             k_s, e_s = float(out.k), np.asarray(out.ends_px)
+            if ori is not None:  # the oriented start, refined the same way
+                o = p.bfgs(tiled_maps(tm), ori[0], ori[1], n_fine, s_px)
+                ori = (float(o.k), np.asarray(o.ends_px))
             t0 = p.lap(f"fine_refine_{s_px:g}px", t0)
         tm, spent = station_job.result()
         tm_loc, spent_loc = loc_job.result()
@@ -1541,7 +1707,7 @@ def _fine_stage(p: _Problem, seed, reach: float):
     p.timings[f"localisation_map_{STATION_SIGMA_PX:g}px (thread)"] = spent_loc
     p.lap(f"fine_evidence_{STATION_SIGMA_PX:g}px (waited)", t0)
     p.timings[f"fine_evidence_{STATION_SIGMA_PX:g}px (thread)"] = spent
-    return tiled_maps(tm), tm, k_s, e_s
+    return tiled_maps(tm), tm, k_s, e_s, ori
 
 
 def _hypotheses(p: _Problem, fine: Maps, seed, k_s: float, e_s, reach: float) -> list[Hypothesis]:
@@ -1558,6 +1724,14 @@ def _hypotheses(p: _Problem, fine: Maps, seed, k_s: float, e_s, reach: float) ->
         starts.append((seed.rival[0], seed.rival[1], "rival"))
     for ends in (np.asarray(p.span.ends_px), e_s):
         starts += [(k, ends, "sweep") for k in _sweep_seeds(p, fine, k_s, ends, reach)]
+    if seed.oriented is not None:
+        # The oriented start (refined as the seed was) and the ridges beside
+        # it, as for the seed.
+        k_o, e_o = seed.oriented
+        if all(curves_apart_px(p.curve(k_o, e_o), h.curve_px) >= 0.5 for h in hyps):
+            hyps.append(_hypothesis(p, fine, k_o, e_o, "oriented"))
+        for ends in (np.asarray(p.span.ends_px), e_o):
+            starts += [(k, ends, "sweep") for k in _sweep_seeds(p, fine, k_o, ends, reach)]
     for k, ends, source in starts:
         if any(curves_apart_px(p.curve(k, ends), h.curve_px) < 0.5 for h in hyps):
             continue  # starts on a curve already refined

@@ -325,3 +325,87 @@ def test_an_end_zone_is_named_in_the_message_without_an_interval_too():
     m = sagjax.measure(dict(scene.record, image="x.jpg"), image=decode(scene))
     assert m.status == "ok" and m.diagnostics["end_zones"] == [2], m.message
     assert "next to end 2 the wire runs beside the curve" in m.message, m.message
+
+
+def test_the_coarse_grid_counts_only_lines_along_the_curve():
+    # A faint wire along one curve; strong texture across another (short
+    # lines at right angles to it, as the ridges of a cloud or of foliage cut
+    # a deep curve): the isotropic ridge map prefers the texture, the grid's
+    # oriented strength (`OrientedMaps`) the wire.
+    H, W = 300, 400
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
+    img = 180.0 - 5.0 * np.exp(-0.5 * ((yy - 80.0) / 0.8) ** 2)
+    stripes = (np.abs(yy - 200.0) < 12.0) & (np.mod(xx, 4.0) < 1.0)
+    noise = np.random.default_rng(3).normal(0.0, 1.5, (H, W))  # sets the map's saturation
+    img = np.asarray(img - 45.0 * stripes + noise, np.float32)
+    iso = RF.dense_maps(sagjax._evidence.ridge_response(img, RF.COARSE_SIGMA_PX), 1.0)
+    oriented = RF.oriented_maps(img, 1.0, RF.COARSE_SIGMA_PX, float(iso.sat))
+    x = np.linspace(20.0, W - 20.0, 300)
+
+    def along(y):
+        return jnp.asarray(np.stack([x, np.full_like(x, y)], axis=1))
+
+    wire, texture = along(80.0), along(200.0)
+    assert float(RF.curve_fitness(iso, texture)) > float(RF.curve_fitness(iso, wire))
+    assert float(RF.oriented_curve_fitness(oriented, wire)) > 3.0 * float(
+        RF.oriented_curve_fitness(oriented, texture)
+    )
+
+
+def test_a_curve_touching_a_strong_line_does_not_lead_the_oriented_grid():
+    # A faint wire along one curve; a strong line that another curve only
+    # touches over a few of its parts (a deep curve tangent to a skyline or a
+    # field edge). The isotropic grid's mean prefers the touching curve; the
+    # oriented strength's median over the parts, which the second pass's
+    # start is ranked by, the wire.
+    H, W = 300, 400
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
+    img = 180.0 - 1.0 * np.exp(-0.5 * ((yy - 80.0) / 0.8) ** 2)
+    img -= 60.0 * np.exp(-0.5 * ((yy - 250.0) / 0.8) ** 2)
+    img += np.random.default_rng(4).normal(0.0, 1.5, (H, W))
+    img = np.asarray(img, np.float32)
+    iso = RF.dense_maps(sagjax._evidence.ridge_response(img, RF.COARSE_SIGMA_PX), 1.0)
+    oriented = RF.oriented_maps(img, 1.0, RF.COARSE_SIGMA_PX, float(iso.sat))
+    x = np.linspace(20.0, W - 20.0, 600)
+    wire = jnp.asarray(np.stack([x, np.full_like(x, 80.0)], axis=1))
+    # A parabola whose vertex touches the line at y = 250.
+    deep = jnp.asarray(np.stack([x, 250.0 - 0.004 * (x - W / 2) ** 2], axis=1))
+    assert float(RF.curve_fitness(iso, deep)) > float(RF.curve_fitness(iso, wire))
+    assert float(RF.oriented_curve_fitness(oriented, wire)) > 10.0 * float(
+        RF.oriented_curve_fitness(oriented, deep)
+    )
+
+
+def _family2_measured(set_seed: int, i: int):
+    """(scene, measurement) of family 2's scene i of set `set_seed`, rendered
+    and measured as benchmarks/families.py does."""
+    from sagjax.synth import family2
+
+    spec = family2.family2_set(i + 1, seed=set_seed)[i]
+    scene = family2.render_family2(spec, seed=100003 * set_seed + i)
+    rec = dict(scene.record, image="x.jpg")
+    return scene, sagjax.measure(rec, image=decode(scene), uncertainty="none")
+
+
+@pytest.mark.parametrize(
+    "set_seed, i, first",
+    [
+        # 8 MP, a faint wire under a cumulus sky: the isotropic grid's best is
+        # a deep curve through the cloud texture, ~300 px off the wire.
+        (30, 77, ("no_evidence", "no_wire")),
+        # 12 MP, overcast: the isotropic grid's best is on the range's edge
+        # (sag/span 0.3), the wire at 0.05. The answer is judged on the grid
+        # that seeded it, so it is not `at_grid_edge`.
+        (43, 73, ("partial_evidence", "partial")),
+    ],
+)
+def test_a_second_pass_from_the_oriented_grid_finds_the_wire_the_first_pass_missed(
+    set_seed, i, first
+):
+    # The first pass finds no wire near the isotropic grid's choice; the
+    # second, from the oriented grid's best, measures the wire.
+    scene, m = _family2_measured(set_seed, i)
+    assert m.diagnostics["first_pass"] == dict(zip(("status", "reason"), first, strict=True))
+    assert m.status == "ok", m.message
+    assert curve_rms_px(m.curve_px, scene.truth["centreline_px"]) < 0.5
+    assert abs(m.sag_m / scene.truth["sag_m"] - 1) < 5e-3
