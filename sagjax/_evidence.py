@@ -116,6 +116,21 @@ def _gauss_kernels(sigma: float):
     return [np.asarray(v, np.float32) for v in (g, g1, g2)], r
 
 
+def _gauss_derivatives(gray: np.ndarray, sigma_px: float):
+    """(Ixx, Iyy, Ixy, Ix, Iy) float32: Gaussian derivatives of `gray` at
+    `sigma_px` (reflected borders), fresh arrays the caller may overwrite."""
+    (g, g1, g2), _ = _gauss_kernels(sigma_px)
+    img = np.ascontiguousarray(gray, np.float32)
+    b = cv2.BORDER_REFLECT
+    return (
+        cv2.sepFilter2D(img, cv2.CV_32F, g2, g, borderType=b),
+        cv2.sepFilter2D(img, cv2.CV_32F, g, g2, borderType=b),
+        cv2.sepFilter2D(img, cv2.CV_32F, g1, g1, borderType=b),
+        cv2.sepFilter2D(img, cv2.CV_32F, g1, g, borderType=b),
+        cv2.sepFilter2D(img, cv2.CV_32F, g, g1, borderType=b),
+    )
+
+
 def line_derivatives(gray: np.ndarray, sigma_px: float) -> np.ndarray:
     """(4, H, W) float32: the scale-normalised Hessian (sigma^2 Ixx, sigma^2
     Ixy, sigma^2 Iyy) and the edge penalty (`_EDGE_WEIGHT` sigma |grad I|)
@@ -124,15 +139,8 @@ def line_derivatives(gray: np.ndarray, sigma_px: float) -> np.ndarray:
     max(0, |n^T H n| - penalty), the ridge response restricted to lines that
     run along the curve (`_refine.OrientedMaps`). For small images (the
     reduced photo): it holds five full-size images at once."""
-    (g, g1, g2), _ = _gauss_kernels(sigma_px)
-    img = np.ascontiguousarray(gray, np.float32)
-    b = cv2.BORDER_REFLECT
+    Ixx, Iyy, Ixy, Ix, Iy = _gauss_derivatives(gray, sigma_px)
     s = float(sigma_px)
-    Ixx = cv2.sepFilter2D(img, cv2.CV_32F, g2, g, borderType=b)
-    Iyy = cv2.sepFilter2D(img, cv2.CV_32F, g, g2, borderType=b)
-    Ixy = cv2.sepFilter2D(img, cv2.CV_32F, g1, g1, borderType=b)
-    Ix = cv2.sepFilter2D(img, cv2.CV_32F, g1, g, borderType=b)
-    Iy = cv2.sepFilter2D(img, cv2.CV_32F, g, g1, borderType=b)
     grad = cv2.magnitude(Ix, Iy)
     return np.stack([s * s * Ixx, s * s * Ixy, s * s * Iyy, _EDGE_WEIGHT * s * grad])
 
@@ -154,14 +162,7 @@ def ridge_response(gray: np.ndarray, sigma_px: float, edge_weight: float = _EDGE
     penalty's |grad I| term puts a cusp at the line centre and clips its
     flanks to 0) -- what sub-pixel localisation needs.
     """
-    (g, g1, g2), _ = _gauss_kernels(sigma_px)
-    img = np.ascontiguousarray(gray, np.float32)
-    b = cv2.BORDER_REFLECT
-    Ixx = cv2.sepFilter2D(img, cv2.CV_32F, g2, g, borderType=b)
-    Iyy = cv2.sepFilter2D(img, cv2.CV_32F, g, g2, borderType=b)
-    Ixy = cv2.sepFilter2D(img, cv2.CV_32F, g1, g1, borderType=b)
-    Ix = cv2.sepFilter2D(img, cv2.CV_32F, g1, g, borderType=b)
-    Iy = cv2.sepFilter2D(img, cv2.CV_32F, g, g1, borderType=b)
+    Ixx, Iyy, Ixy, Ix, Iy = _gauss_derivatives(gray, sigma_px)
     # max(lambda_max, -lambda_min) = disc + |trace / 2|, with
     # disc = sqrt(((Ixx - Iyy) / 2)^2 + Ixy^2). OpenCV's element-wise ops are
     # multithreaded; writing each result over an input it no longer needs

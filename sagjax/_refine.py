@@ -1221,6 +1221,12 @@ class _Seed:
     oriented: tuple | None = None
 
 
+def _coarse_apart(a: np.ndarray, b: np.ndarray, f: float) -> bool:
+    """Two coarse curves (same samples) are distinct starts: more than 2
+    reduced px apart RMS (`f` full px per reduced px)."""
+    return bool(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))) > 2.0 * f)
+
+
 def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
     """Steps 1-3: reduced image, ridge map, grid over sag/span with the
     clicked ends, BFGS from the best (and from a strong distinct rival)."""
@@ -1250,7 +1256,7 @@ def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
         alt = p.bfgs(coarse, k_grid[rival_idx], clicked, n_coarse, COARSE_SIGMA_PX * f)
         ca = p.curve(alt.k, alt.ends_px, n_coarse)
         cb = p.curve(out.k, out.ends_px, n_coarse)
-        if np.sqrt(np.mean(np.sum((ca - cb) ** 2, axis=1))) > 2.0 * f:
+        if _coarse_apart(ca, cb, f):
             if float(alt.fitness) > float(out.fitness):
                 out, alt = alt, out
             alt_seed = (float(alt.k), np.asarray(alt.ends_px))
@@ -1282,6 +1288,8 @@ def _oriented_start(p: _Problem, seed: _Seed, hyps) -> _Seed | None:
     hypothesis: a second pass from there would find the same curves."""
     t0 = time.perf_counter()
     H, W = p.gray.shape
+    # The reduced photo and its map again, not kept from `_coarse_seed`: only
+    # refused scenes pay for them, rather than every fit holding them.
     small, f = _reduce(p.gray)
     coarse = dense_maps(ev.ridge_response(small, COARSE_SIGMA_PX), f)
     oriented = oriented_maps(small, f, COARSE_SIGMA_PX, float(coarse.sat))
@@ -1304,10 +1312,7 @@ def _oriented_start(p: _Problem, seed: _Seed, hyps) -> _Seed | None:
     known = [(seed.k, seed.ends_px)] + ([seed.rival] if seed.rival is not None else [])
     known += [(h.k, h.ends_px) for h in hyps]
     co = p.curve(*start, n_coarse)
-    if all(
-        np.sqrt(np.mean(np.sum((co - p.curve(k, e, n_coarse)) ** 2, axis=1))) > 2.0 * f
-        for k, e in known
-    ):
+    if all(_coarse_apart(co, p.curve(k, e, n_coarse), f) for k, e in known):
         return dataclasses.replace(seed, oriented=start, grid_fitness=J_or, grid_best=best)
     return None
 
@@ -1618,7 +1623,8 @@ def fit_refine(
     if second is not None:
         first, seed = choice, second
         fine, tiles, hyps, choice, around = _judge(p, seed, reach)
-        choice.detail["first_pass"] = {"status": first.status, "reason": first.reason}
+        first_pass = {"status": first.status, "reason": first.reason}
+        choice = dataclasses.replace(choice, detail=choice.detail | {"first_pass": first_pass})
     return _refine_fit(p, seed, fine, tiles, hyps, choice, around)
 
 
@@ -1712,26 +1718,25 @@ def _fine_stage(p: _Problem, seed, reach: float):
 
 def _hypotheses(p: _Problem, fine: Maps, seed, k_s: float, e_s, reach: float) -> list[Hypothesis]:
     """Step 5: the seed, the coarse rival, and every other ridge the sweep
-    finds near the seed (through the clicks and through the seed's ends),
+    finds near the seed (through the clicks and through the seed's ends);
+    in a second pass the oriented start and the ridges near it as well;
     each refined on the station map and polished on its own wire; then every
     one's stations judged in the same unit, the wire's line-spread width.
     Distinct curves only."""
     t0 = time.perf_counter()
     n_fine = n_samples_for(p.gray.shape[1], p.gray.shape[0], FINE_SPACING_PX)
-    hyps = [_hypothesis(p, fine, k_s, e_s, "seed")]
-    starts = []
-    if seed.rival is not None:
-        starts.append((seed.rival[0], seed.rival[1], "rival"))
-    for ends in (np.asarray(p.span.ends_px), e_s):
-        starts += [(k, ends, "sweep") for k in _sweep_seeds(p, fine, k_s, ends, reach)]
+    hyps: list[Hypothesis] = []
+    starts = [] if seed.rival is None else [(seed.rival[0], seed.rival[1], "rival")]
+    # The seed and, in a second pass, the oriented start (both refined on the
+    # 2 px map), each with every ridge the sweep finds beside it.
+    centres = [(k_s, e_s, "seed")]
     if seed.oriented is not None:
-        # The oriented start (refined as the seed was) and the ridges beside
-        # it, as for the seed.
-        k_o, e_o = seed.oriented
-        if all(curves_apart_px(p.curve(k_o, e_o), h.curve_px) >= 0.5 for h in hyps):
-            hyps.append(_hypothesis(p, fine, k_o, e_o, "oriented"))
-        for ends in (np.asarray(p.span.ends_px), e_o):
-            starts += [(k, ends, "sweep") for k in _sweep_seeds(p, fine, k_o, ends, reach)]
+        centres.append((*seed.oriented, "oriented"))
+    for k_c, e_c, source in centres:
+        if all(curves_apart_px(p.curve(k_c, e_c), h.curve_px) >= 0.5 for h in hyps):
+            hyps.append(_hypothesis(p, fine, k_c, e_c, source))
+        for ends in (np.asarray(p.span.ends_px), e_c):
+            starts += [(k, ends, "sweep") for k in _sweep_seeds(p, fine, k_c, ends, reach)]
     for k, ends, source in starts:
         if any(curves_apart_px(p.curve(k, ends), h.curve_px) < 0.5 for h in hyps):
             continue  # starts on a curve already refined
