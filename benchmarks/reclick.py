@@ -7,7 +7,9 @@ at least 95 % of its re-clicks give the status of the majority; the claim
 (issue "The right conductor", item 5) is that at least 95 % of scenes are
 stable. The continuous confidence (`diagnostics["confidence"]`) is reported
 beside it: its spread over the re-clicks says how close a scene is to a
-status boundary.
+status boundary. So are the share of re-clicks that keep the answer-or-refusal
+decision (ok or not), and the range of the winner's support fraction, the
+statistic behind `no_evidence` and `partial_evidence`.
 
 Run: `python benchmarks/reclick.py [--family 1|2] [--n 40] [--seed 7] [--quick]`
 (the default seed is not the one the thresholds were chosen on).
@@ -70,6 +72,12 @@ def main() -> None:
         # the check behind each status, so that a flip says which boundary it crosses
         why = Counter(f"{m.status}/{m.diagnostics.get('choice_reason', '-')}" for m in runs)
         major, count = st.most_common(1)[0]
+        # The crew's question beside the claim's: does a re-click turn an
+        # answer into a refusal or back? (A flip between two refusals, e.g.
+        # no_evidence and partial_evidence, changes the advice, not the answer.)
+        answered = Counter(m.status == "ok" for m in runs)
+        answer_share = answered.most_common(1)[0][1] / k
+        support = [float(m.diagnostics.get("support_fraction", np.nan)) for m in runs]
         conf = [float(m.diagnostics.get("confidence", np.nan)) for m in runs]
         rows.append(
             {
@@ -81,6 +89,11 @@ def main() -> None:
                 "majority": major,
                 "majority_share": count / k,
                 "stable": count / k >= STABLE_SHARE,
+                "answer_share": answer_share,
+                "answer_stable": answer_share >= STABLE_SHARE,
+                # the winner's share of segments on a ridge per re-click, the
+                # statistic behind no_evidence (< 0.2) and partial_evidence (< 0.6)
+                "support_fractions": support,
                 "confidence_min": float(np.nanmin(conf)),
                 "confidence_max": float(np.nanmax(conf)),
             }
@@ -93,6 +106,7 @@ def main() -> None:
     stable = sum(r["stable"] for r in rows)
     share = stable / len(rows)
     verdict = "PASS" if share >= CLAIM_SCENES else "FAIL"
+    answer_stable = sum(r["answer_stable"] for r in rows)
     name = f"reclick_family{a.family}" + ("_quick" if a.quick else "")
     rerun = f"python benchmarks/reclick.py --family {a.family} --n {a.n} --seed {a.seed}" + (
         " --quick" if a.quick else ""
@@ -108,18 +122,30 @@ def main() -> None:
         f"the time | >= {100 * CLAIM_SCENES:.0f} % | {100 * share:.1f} % ({stable}/{len(rows)}) "
         f"| **{verdict}** |",
         "",
+        f"Beside the claim (a diagnostic, not a target): {answer_stable}/{len(rows)} scenes keep "
+        f"the answer-or-refusal decision (ok or not ok) on >= {100 * STABLE_SHARE:.0f} % of "
+        "their re-clicks; the others flip between a number and a refusal.",
+        "",
         "| scene | as clicked | re-click statuses | status/check | majority share "
-        "| confidence range |",
-        "|---|---|---|---|---|---|",
+        "| ok-or-not share | support fraction range | confidence range |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['index']} | {r['status_as_clicked']} | {r['statuses']} | {r['reasons']} | "
-            f"{r['majority_share']:.2f} | {r['confidence_min']:.2f}-{r['confidence_max']:.2f} |"
+            f"{r['majority_share']:.2f} | {r['answer_share']:.2f} | "
+            f"{np.nanmin(r['support_fractions']):.2f}-{np.nanmax(r['support_fractions']):.2f} | "
+            f"{r['confidence_min']:.2f}-{r['confidence_max']:.2f} |"
         )
     write_results(
         name,
-        {"rows": rows, "stable_share": share, "verdict": verdict, "reclicks": k},
+        {
+            "rows": rows,
+            "stable_share": share,
+            "verdict": verdict,
+            "answer_stable_share": answer_stable / len(rows),
+            "reclicks": k,
+        },
         "\n".join(lines) + "\n",
         rerun=rerun,
     )
