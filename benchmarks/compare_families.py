@@ -18,6 +18,8 @@ import argparse
 import json
 from pathlib import Path
 
+from families import summarise
+
 
 def scenes(path: Path) -> dict[tuple[int, int], dict]:
     """Per-scene rows of a families result file, keyed by (family, index)."""
@@ -25,23 +27,22 @@ def scenes(path: Path) -> dict[tuple[int, int], dict]:
     return {(r["family"], r["index"]): r for r in rows}
 
 
-def _right_ok(r: dict) -> bool:
-    # `right` is the curve's verdict (within 1 px RMS of the truth), refused or not.
-    return r["status"] == "ok" and bool(r["right"])
+# Column name -> key of `families.summarise`, the one definition of the counts
+# the targets read (the same function writes each run's own summary).
+COUNTS = {
+    "scenes": "n",
+    "ok": "n_ok",
+    "ok_wrong": "ok_wrong",
+    "right_ok": "right_ok",
+    "right_ok_supportable": "right_ok_supportable",
+    "supportable": "n_supportable",
+}
 
 
 def totals(rows: dict) -> dict[str, int]:
-    """The counts the targets read."""
-    return {
-        "scenes": len(rows),
-        "ok": sum(r["status"] == "ok" for r in rows.values()),
-        "ok_wrong": sum(bool(r["ok_wrong"]) for r in rows.values()),
-        "right_ok": sum(_right_ok(r) for r in rows.values()),
-        "supportable": sum(bool(r["support"]["supportable"]) for r in rows.values()),
-        "right_ok_supportable": sum(
-            _right_ok(r) and bool(r["support"]["supportable"]) for r in rows.values()
-        ),
-    }
+    """The counts the targets read, per `COUNTS` column."""
+    summary = summarise(list(rows.values()))
+    return {col: summary[key] for col, key in COUNTS.items()}
 
 
 def _state(r: dict) -> str:
@@ -61,7 +62,7 @@ def changes(before: dict, after: dict, rms_change_px: float, label: str) -> list
     out = []
     for key in sorted(before.keys() & after.keys()):
         a, b = before[key], after[key]
-        moved = abs((a["curve_rms_px"] or 0.0) - (b["curve_rms_px"] or 0.0)) > rms_change_px
+        moved = abs(a["curve_rms_px"] - b["curve_rms_px"]) > rms_change_px
         if _state(a) == _state(b) and not moved:
             continue
         sup = "yes" if a["support"]["supportable"] else "no"
@@ -80,7 +81,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if len(a.files) % 2:
         ap.error("give the result files in pairs: BEFORE AFTER [BEFORE AFTER ...]")
-    keys = ("scenes", "ok", "ok_wrong", "right_ok", "right_ok_supportable", "supportable")
+    keys = tuple(COUNTS)
     print("| before | after | " + " | ".join(keys) + " |")
     print("|---|---|" + "---|" * len(keys))
     sums = {k: [0, 0] for k in keys}
