@@ -114,6 +114,11 @@ FAINTER_SUPPORT = 0.4
 # seed 20 #32: the true wire, on a ridge in 4 of 16 segments, 19 such points
 # at 0.37 px RMS, lost to a curve on the skyline through the same clicks
 # (+8.3 % ok); that scene's curves on noise had 0.56-0.88 px. Stated, not tuned.
+# From FAINTER_SUPPORT on, the same test excuses a curve beside a ridge in
+# more than MAX_BESIDE_SEGMENTS: the ridge beside it may be the winner's own
+# wire, stronger and close (family 2 seed 49 #101: the true wire seen along
+# 56 %, beside the neighbour in 7 segments, lost to that neighbour, -6.3 % ok,
+# the clicks unable to tell the two apart).
 FAINT_MIN_POINTS = 10
 FAINT_FAR_WIDTHS = 2.0
 FAINT_TIGHT = 0.5
@@ -531,7 +536,10 @@ def choose(hyps: list[Hypothesis]) -> Choice:
         and (
             (
                 FAINTER_SUPPORT <= support[j] < MIN_SUPPORT
-                and np.sum(hyps[j].stations.segments == -1) <= MAX_BESIDE_SEGMENTS
+                and (
+                    np.sum(hyps[j].stations.segments == -1) <= MAX_BESIDE_SEGMENTS
+                    or shows_own_wire(hyps[j], win)
+                )
             )
             or (
                 NO_EVIDENCE_SUPPORT <= support[j] < FAINTER_SUPPORT
