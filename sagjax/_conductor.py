@@ -114,11 +114,11 @@ FAINTER_SUPPORT = 0.4
 # seed 20 #32: the true wire, on a ridge in 4 of 16 segments, 19 such points
 # at 0.37 px RMS, lost to a curve on the skyline through the same clicks
 # (+8.3 % ok); that scene's curves on noise had 0.56-0.88 px. Stated, not tuned.
-# From FAINTER_SUPPORT on, the same test excuses a curve beside a ridge in
-# more than MAX_BESIDE_SEGMENTS: the ridge beside it may be the winner's own
-# wire, stronger and close (family 2 seed 49 #101: the true wire seen along
-# 56 %, beside the neighbour in 7 segments, lost to that neighbour, -6.3 % ok,
-# the clicks unable to tell the two apart).
+# From FAINTER_SUPPORT on, a curve that shows such a wire doubts the winner
+# whenever the clicks cannot exclude it, however often it runs beside a
+# ridge: that ridge may be the winner's own, stronger wire (family 2 seed 49
+# #101: the true wire seen along 56 %, beside the neighbour in 7 segments,
+# lost to that neighbour, -6.3 % ok; click log-odds 0.01).
 FAINT_MIN_POINTS = 10
 FAINT_FAR_WIDTHS = 2.0
 FAINT_TIGHT = 0.5
@@ -487,6 +487,26 @@ def shows_own_wire(h: Hypothesis, win: Hypothesis) -> bool:
     return bool(np.sqrt(np.mean(off**2)) <= FAINT_TIGHT * noise_rms_px)
 
 
+def doubts_winner(h: Hypothesis, win: Hypothesis, log_odds: float) -> bool:
+    """A partly seen curve h (support NO_EVIDENCE_SUPPORT..MIN_SUPPORT, not a
+    competitor) that still makes the winner ambiguous ("fainter_rival"),
+    `log_odds` being how much better the clicks fit the winner:
+    - seen along FAINTER_SUPPORT or more, beside a ridge in at most
+      MAX_BESIDE_SEGMENTS, and the clicks prefer it;
+    - seen along FAINTER_SUPPORT or more with a wire of its own
+      (`shows_own_wire`), and the clicks cannot exclude it (CLICK_MARGIN):
+      the ridge it runs beside may be the winner's own, stronger wire;
+    - seen along less, with a wire of its own, and the clicks prefer it."""
+    support = h.support
+    if not NO_EVIDENCE_SUPPORT <= support < MIN_SUPPORT:
+        return False
+    if support >= FAINTER_SUPPORT:
+        if log_odds < 0.0 and np.sum(h.stations.segments == -1) <= MAX_BESIDE_SEGMENTS:
+            return True
+        return log_odds < CLICK_MARGIN and shows_own_wire(h, win)
+    return log_odds < 0.0 and shows_own_wire(h, win)
+
+
 def choose(hyps: list[Hypothesis]) -> Choice:
     """Apply the module's rule to distinct hypotheses (see `distinct`)."""
     if not hyps:
@@ -529,23 +549,7 @@ def choose(hyps: list[Hypothesis]) -> Choice:
     confidence = float(1.0 / (1.0 + sum(np.exp(-v) for v in excl.values())))
     rivals = [j for j, v in excl.items() if v < CLICK_MARGIN]
     fainter = [
-        int(j)
-        for j in range(len(hyps))
-        if j != best
-        and log_odds[j] < 0.0  # the clicks prefer it
-        and (
-            (
-                FAINTER_SUPPORT <= support[j] < MIN_SUPPORT
-                and (
-                    np.sum(hyps[j].stations.segments == -1) <= MAX_BESIDE_SEGMENTS
-                    or shows_own_wire(hyps[j], win)
-                )
-            )
-            or (
-                NO_EVIDENCE_SUPPORT <= support[j] < FAINTER_SUPPORT
-                and shows_own_wire(hyps[j], win)
-            )
-        )
+        int(j) for j in range(len(hyps)) if j != best and doubts_winner(hyps[j], win, log_odds[j])
     ]
     status, reason, detail = checks[best]
     detail["log_odds"] = log_odds.tolist()
