@@ -578,3 +578,28 @@ def test_the_thresholds_unit_comes_from_wires_of_one_polarity():
     assert thresholds_unit_px([]) == DEFAULT_WIDTH_PX
     # Where no curve is on a wire along MIN_SUPPORT: the narrowest of all.
     assert thresholds_unit_px([wire, gap, neighbour], by_polarity=False) == pytest.approx(0.55)
+
+
+def test_a_half_seen_wire_beside_the_winners_wire_doubts_it():
+    """A curve on a ridge in 8 of 16 segments and beside one in 7 (the
+    winner's own, stronger wire runs close beside it) doubts the winner when
+    its detected points away from the winner lie tightly on it and the clicks
+    cannot exclude it, even if they fit the winner a little better (family 2
+    seed 49 #101: the true wire, seen along 56 %, lost to a neighbour 4 px
+    away, -6.3 % ok, click log-odds 0.01). Not when its points spread as
+    noise peaks do, nor when the clicks exclude it."""
+    rng = np.random.default_rng(1)
+    x = np.linspace(0.0, 100.0, 20)
+    winner = dataclasses.replace(
+        _hyp(1.0, [0.5, 0.5]), curve_px=np.stack([np.linspace(0, 100, 201), np.zeros(201)], 1)
+    )
+
+    def half_seen(shift, offsets):
+        return _hyp(
+            0.5, shift, beside=7, points_px=np.stack([x, np.full(20, 8.0)], 1), offsets_px=offsets
+        )
+
+    tight, spread = rng.normal(0.0, 0.2, 20), rng.uniform(-1.5, 1.5, 20)
+    assert C.choose([winner, half_seen([0.55, 0.55], tight)]).reason == "fainter_rival"
+    assert C.choose([winner, half_seen([0.55, 0.55], spread)]).status == R.OK
+    assert C.choose([winner, half_seen([2.5, 2.5], tight)]).status == R.OK  # log-odds 6
