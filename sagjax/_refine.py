@@ -594,11 +594,39 @@ def _segments(offs, prof, t_frac, snr_min, width_px):
     return state, peak_off
 
 
+# The support fraction is averaged over this many partitions of the curve,
+# each shifted by 1 / SUPPORT_PHASES of a segment (`support_share`).
+SUPPORT_PHASES = 4
+
+
+def support_share(offs, prof, t_frac, snr_min, width_px) -> float:
+    """Share of the curve (0-1) that runs on a ridge: the share of segment
+    stations in segments ON (`_segments`), averaged over SUPPORT_PHASES
+    partitions shifted by a fraction of a segment.
+
+    Why not one partition: its boundaries move with the curve's ends, so a
+    segment that an occlusion cuts in two counts as wholly seen or not at
+    all depending on where the crew clicked; 1 px at the ends moved a wire
+    seen along 10 of 16 segments to 9 (re-click family 2 seed 7, #22: SNR
+    50-100 on the wire, the curve itself moved < 0.02 px). Averaged over
+    shifted partitions, the share follows where the wire ends, not where a
+    boundary falls. Each segment counts by its station count, so the short
+    end segments of a shifted partition weigh what they cover."""
+    shares = []
+    for phase in np.arange(SUPPORT_PHASES) / SUPPORT_PHASES:
+        tf = t_frac + phase / N_SEGMENTS
+        state, _ = _segments(offs, prof, tf, snr_min, width_px)
+        seg = np.minimum((tf * N_SEGMENTS).astype(int), N_SEGMENTS - 1)
+        n = np.bincount(seg, minlength=N_SEGMENTS)
+        shares.append(float(np.sum(n * (state == SEG_ON)) / max(np.sum(n), 1)))
+    return float(np.mean(shares))
+
+
 @dataclass(frozen=True)
 class StationReport:
     offsets_px: np.ndarray  # sub-pixel peak offset across the curve (NaN: no peak)
     supported: np.ndarray  # bool per station
-    support_fraction: float  # share of segments with the curve on a ridge
+    support_fraction: float  # share of the curve on a ridge (`support_share`)
     residual_rms_px: float  # RMS offset of supported stations
     detected: np.ndarray  # bool per station: supported and its peak beats `station_threshold`
     excess_scatter_px: float  # its part beyond the stations' noise (`excess_scatter`; diagnostic)
@@ -785,7 +813,7 @@ def analyse_stations(
     return StationReport(
         offsets_px=off,
         supported=supported,
-        support_fraction=float(np.mean(state == SEG_ON)),
+        support_fraction=support_share(offs, seg_prof, seg_tf, SEGMENT_SNR_MIN, width_px),
         residual_rms_px=rms,
         detected=detected,
         excess_scatter_px=excess_scatter(off),
