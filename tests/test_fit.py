@@ -248,6 +248,37 @@ def test_excess_scatter_removes_station_noise_and_keeps_smooth_deviations():
     assert np.isnan(RF.excess_scatter(np.array([0.1, np.nan, 0.2])))
 
 
+def _half_seen_wire(seen_to: float, n: int = 1000, seed: int = 5):
+    """Segment-station profiles (offsets -8..8 px) of a clear wire (a ridge of
+    std 1 px, 20 noise sigmas) on the curve over arc fractions 0.03..seen_to,
+    noise only beyond (an occluded rest of the span)."""
+    rng = np.random.default_rng(seed)
+    offs = np.linspace(-8.0, 8.0, 65)
+    tf = np.linspace(0.03, 0.97, n)
+    prof = rng.normal(0.0, 1.0, (n, offs.size))
+    prof[tf < seen_to] += 20.0 * np.exp(-0.5 * offs**2)
+    return offs, prof, tf
+
+
+def test_support_is_the_seen_share_of_the_curve_wherever_segment_boundaries_fall():
+    # The share follows the occlusion's edge in steps of at most a quarter
+    # segment, whichever partition the ends give; one partition (switch:
+    # SUPPORT_PHASES = 1) counts the cut segment as seen or unseen, a jump of
+    # a whole segment between edges 0.3 % of the span apart.
+    edges = np.linspace(0.55, 0.65, 41)
+    shares = []
+    for e in edges:
+        offs, prof, tf = _half_seen_wire(e)
+        shares.append(RF.support_share(offs, prof, tf, RF.SEGMENT_SNR_MIN, 1.0))
+    shares = np.array(shares)
+    assert np.all(np.diff(shares) >= -1e-9)  # more wire seen: never less support
+    # a quarter segment of the 94 % of the curve that carries stations
+    assert np.max(np.diff(shares)) <= 1.0 / (4 * RF.N_SEGMENTS * 0.94) + 2e-3
+    # A clear wire over part of a segment makes its mean a ridge, so the
+    # share reads high by up to a segment, never more.
+    seen = (edges - 0.03) / 0.94  # the true share of the curve's stations
+    assert np.all((shares >= seen - 1e-3) & (shares <= seen + 1.0 / (RF.N_SEGMENTS * 0.94)))
+
 def _jpeg_sky_with_line(contrast: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """A JPEG'd 400 x 300 sky (noise std 2 gray) with a dark line of std 1 px
     and `contrast` gray levels along a straight curve; returns (gray, curve)."""
