@@ -7,7 +7,7 @@ or cross. The ridge evidence alone cannot say which one the crew meant; the
 clicked ends can. The rule, in order:
 
 1. **Wire-like** hypotheses: the curve lies on a ridge along at least
-   `MIN_SUPPORT` of its segments (`_refine.analyse_stations`).
+   `MIN_SUPPORT` of its length (`_refine.support_share`).
 2. **The clicks decide** among them. Each hypothesis has a click
    chi-square, the sum over both ends of (component of (end - click) across
    the wire / click sigma)^2 (`Hypothesis.click_chi2`; an end may slide
@@ -95,7 +95,7 @@ import numpy as np
 
 from . import _result as R
 
-MIN_SUPPORT = 0.6  # share of segments with the curve on a ridge
+MIN_SUPPORT = 0.6  # share of the curve on a ridge (`_refine.support_share`)
 NO_EVIDENCE_SUPPORT = 0.2
 # A partly seen curve that fits the clicks better than the winner doubts it
 # from this support on (below it, clutter near the clicks would). It once had
