@@ -16,9 +16,8 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
-RESULTS = Path(__file__).parent / "results"
+from _common import RESULTS
 
 
 def pool(family: int, seeds: list[int]) -> dict:
@@ -59,7 +58,9 @@ def main() -> None:
     a = ap.parse_args()
     seeds = [20, 21, 30, *range(34, a.last + 1)]
     print(f"fresh seeds {seeds}")
-    print("| family | scenes | ok on a wrong curve | unsupportable | neighbour < 1.5 FWHM | within +-1 % | min / max err % | missing seeds |")
+    print(
+        "| family | scenes | ok on a wrong curve | unsupportable | neighbour < 1.5 FWHM | within +-1 % | min / max err % | missing seeds |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for f in (1, 2):
         r = pool(f, seeds)

@@ -539,10 +539,15 @@ def _half_widths(offs: np.ndarray, mean: np.ndarray, i: int, bg: float):
     return hw[0], hw[1]
 
 
+def segment_of(t_frac: np.ndarray) -> np.ndarray:
+    """Segment index (0..N_SEGMENTS - 1) of each station's arc fraction."""
+    return np.minimum((np.asarray(t_frac) * N_SEGMENTS).astype(int), N_SEGMENTS - 1)
+
+
 def _segment_means(prof: np.ndarray, t_frac: np.ndarray) -> np.ndarray:
     """(N_SEGMENTS, n_offsets) mean cross-profile of each segment (NaN rows
     where a segment has no station)."""
-    seg = np.minimum((t_frac * N_SEGMENTS).astype(int), N_SEGMENTS - 1)
+    seg = segment_of(t_frac)
     return np.stack(
         [
             prof[seg == i].mean(axis=0) if np.any(seg == i) else np.full(prof.shape[1], np.nan)
@@ -616,8 +621,7 @@ def support_share(offs, prof, t_frac, snr_min, width_px) -> float:
     for phase in np.arange(SUPPORT_PHASES) / SUPPORT_PHASES:
         tf = t_frac + phase / N_SEGMENTS
         state, _ = _segments(offs, prof, tf, snr_min, width_px)
-        seg = np.minimum((tf * N_SEGMENTS).astype(int), N_SEGMENTS - 1)
-        n = np.bincount(seg, minlength=N_SEGMENTS)
+        n = np.bincount(segment_of(tf), minlength=N_SEGMENTS)
         shares.append(float(np.sum(n * (state == SEG_ON)) / max(np.sum(n), 1)))
     return float(np.mean(shares))
 
@@ -971,7 +975,7 @@ def segment_gray_profiles(gray: np.ndarray, stations: StationReport):
         cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_REPLICATE,
     ).astype(np.float64)
-    seg = np.minimum((stations.t_frac * N_SEGMENTS).astype(int), N_SEGMENTS - 1)
+    seg = segment_of(stations.t_frac)
     means = np.full((N_SEGMENTS, len(u)), np.nan)
     noise = np.full(N_SEGMENTS, np.nan)
     for i in range(N_SEGMENTS):
@@ -1583,7 +1587,7 @@ def close_line_rivals(p: _Problem, win: Hypothesis, tests) -> list[dict]:
     peak). One dict per side found (`_conductor.surroundings` reads
     `log_odds`; the rest is for the diagnostics)."""
     st = win.stations
-    seg = np.minimum((st.t_frac * N_SEGMENTS).astype(int), N_SEGMENTS - 1)
+    seg = segment_of(st.t_frac)
     sig = max(float(st.residual_rms_px), 0.1) if np.isfinite(st.residual_rms_px) else 0.5
     clicked = np.asarray(p.span.ends_px)
     out = []

@@ -279,6 +279,7 @@ def test_support_is_the_seen_share_of_the_curve_wherever_segment_boundaries_fall
     seen = (edges - 0.03) / 0.94  # the true share of the curve's stations
     assert np.all((shares >= seen - 1e-3) & (shares <= seen + 1.0 / (RF.N_SEGMENTS * 0.94)))
 
+
 def _jpeg_sky_with_line(contrast: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """A JPEG'd 400 x 300 sky (noise std 2 gray) with a dark line of std 1 px
     and `contrast` gray levels along a straight curve; returns (gray, curve)."""
