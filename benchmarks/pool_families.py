@@ -9,7 +9,7 @@ and the extremes. These are the README's "Limitations" numbers. Each stored
 run was measured with the code of its session (see its `.md`), so the pool
 mixes code versions; it writes nothing.
 
-Run: `python benchmarks/pool_families.py [--last 54]`
+Run: `python benchmarks/pool_families.py [--last 56]`
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def pool(family: int, seeds: list[int]) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--last", type=int, default=54, help="last fresh seed")
+    ap.add_argument("--last", type=int, default=56, help="last fresh seed")
     a = ap.parse_args()
     seeds = [20, 21, 30, *range(34, a.last + 1)]
     print(f"fresh seeds {seeds}")
