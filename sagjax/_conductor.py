@@ -122,7 +122,8 @@ FAINTER_SUPPORT = 0.4
 FAINT_MIN_POINTS = 10
 FAINT_FAR_WIDTHS = 2.0
 FAINT_TIGHT = 0.5
-WIRE_POINT_WINDOW_PX = 1.5  # |offset| a station's ridge may have to support the curve (`_refine.analyse_stations`)
+# |offset| a station's ridge may have to support the curve (`_refine.analyse_stations`)
+WIRE_POINT_WINDOW_PX = 1.5
 # Log-odds (natural) by which the clicks must prefer the winner over any other
 # wire-like curve: e^2 ~ 7 : 1. Chosen on the first scene family (seed 0).
 CLICK_MARGIN = 2.0
@@ -350,6 +351,17 @@ def curves_apart_px(a: np.ndarray, b: np.ndarray, n: int = 400) -> float:
     """RMS distance from curve a to curve b as point sets (point to segment),
     middle 90 % of a: two curves along the same wire whose ends slid
     differently along it are 0 apart."""
+    return float(np.sqrt(np.mean(_distances_to(a, b, n) ** 2)))
+
+
+def curves_max_apart_px(a: np.ndarray, b: np.ndarray, n: int = 400) -> float:
+    """Largest distance from curve a to curve b (as `curves_apart_px`)."""
+    return float(np.max(_distances_to(a, b, n)))
+
+
+def _distances_to(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
+    """Distance from each of n points along the middle 90 % of curve a to
+    curve b (point to segment)."""
     a = _resample(a, n)
     b = _resample(b, n)
     a = a[int(0.05 * n) : int(0.95 * n)]
@@ -362,7 +374,7 @@ def curves_apart_px(a: np.ndarray, b: np.ndarray, n: int = 400) -> float:
         d = q - p
         s = np.clip(np.sum((a - p) * d, axis=1) / np.maximum(np.sum(d * d, axis=1), 1e-12), 0, 1)
         best = np.minimum(best, np.linalg.norm(a - (p + s[:, None] * d), axis=1))
-    return float(np.sqrt(np.mean(best**2)))
+    return best
 
 
 def _resample(c: np.ndarray, n: int) -> np.ndarray:

@@ -21,11 +21,15 @@ from ._camera import camera_from_dict
 from ._imageio import ImageError, orient_camera, read_gray
 from ._paper import fit_paper
 from ._record import Record, RecordError, check_geometry, load_record, record_from_dict
-from ._refine import fit_refine
+from ._refine import ON_TOL_WIDTHS, fit_refine
 
 METHODS = ("refine", "paper")
 UNCERTAINTY = ("none", "linear", "mcmc")
 MIN_CHORD_PX = 100.0
+# Rival curves never farther apart than this (line-spread stds) can both lie
+# on one ridge, each within the on-ridge tolerance of its centre: the message
+# then does not claim two conductors (one wire may fit two ways).
+SAME_RIDGE_WIDTHS = 2.0 * ON_TOL_WIDTHS
 # The refine method's status thresholds live with the conductor choice
 # (`sagjax._conductor`: MIN_SUPPORT, CLICK_MARGIN, MAX_SCATTER_WIDTHS, ...).
 
@@ -397,6 +401,17 @@ def _choice_message(fit, rec, model) -> str:
     if ch.reason in ("rival", "fainter_rival"):
         others = [fit.hypotheses[j] for j in ch.competitors]
         sags = ", ".join(f"{h.sag_m:.3f} m" for h in [win, *others])
+        apart_px = max(
+            (C.curves_max_apart_px(h.curve_px, win.curve_px) for h in others), default=np.inf
+        )
+        if ch.reason == "rival" and apart_px <= SAME_RIDGE_WIDTHS * st.lsf_std_px:
+            return (
+                f"{1 + len(others)} curves never more than {apart_px:.1f} px apart, within one "
+                f"ridge of the photo, fit the clicked ends about equally well (candidate sags "
+                f"{sags}; confidence {ch.confidence:.2f}): one wire fitted two ways, or two "
+                "wires merged in the photo. Zoom in and click the attachment points exactly, "
+                "or retake closer, sharper, or from where no other wire runs alongside."
+            )
         if ch.reason == "rival":
             return (
                 f"{1 + len(others)} conductors fit the clicked ends about equally well (candidate "

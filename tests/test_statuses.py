@@ -299,6 +299,38 @@ def test_rival_conductors_keep_both_candidate_sags():
     assert 0.3 < m.diagnostics["confidence"] < 0.8
 
 
+def _rival_message(mid_gap_px: float) -> str:
+    """The message of an `ambiguous/rival` choice between a curve and one
+    that bows `mid_gap_px` below it at mid-span (line-spread std 1 px)."""
+    from types import SimpleNamespace
+
+    from sagjax._measure import _choice_message
+
+    x = np.linspace(100.0, 1100.0, 400)
+    bow = (x - 100.0) * (1100.0 - x) / 500.0**2  # 0 at the ends, 1 at mid-span
+    win = SimpleNamespace(curve_px=np.stack([x, 300.0 + 40.0 * bow], 1), sag_m=3.221)
+    other = SimpleNamespace(
+        curve_px=np.stack([x, 300.0 + (40.0 + mid_gap_px) * bow], 1), sag_m=3.123
+    )
+    fit = SimpleNamespace(
+        choice=C.Choice(0, R.AMBIGUOUS, "rival", 0.58, [1], {}),
+        hypotheses=[win, other],
+        stations=SimpleNamespace(lsf_std_px=1.0, support_fraction=0.8),
+    )
+    return _choice_message(fit, {}, "catenary")
+
+
+def test_a_rival_on_the_same_ridge_is_not_called_another_conductor():
+    # Two fits within one ridge (f2 seed 54 #63: 1.4 px apart at most, line
+    # spread 1.0 px, no other wire within 17 px) are one wire fitted two
+    # ways, or two wires merged: the message must not claim two conductors.
+    near = _rival_message(1.5)
+    assert near.startswith("2 curves never more than 1.5 px apart") and "conductors" not in near
+    assert "3.221 m, 3.123 m" in near
+    far = _rival_message(5.0)
+    assert far.startswith("2 conductors fit the clicked ends") and "3.221 m, 3.123 m" in far
+
+
 def test_span_too_short():
     img, rec = scene("short")
     m = measure(img, rec=rec)
@@ -334,7 +366,14 @@ class _Stations:
     """The StationReport fields `_conductor.choose` reads, made by hand."""
 
     def __init__(
-        self, support, rms=0.3, beside=0, detected_rms=None, segments=None, points_px=None, offsets_px=None
+        self,
+        support,
+        rms=0.3,
+        beside=0,
+        detected_rms=None,
+        segments=None,
+        points_px=None,
+        offsets_px=None,
     ):
         self.support_fraction = support
         # Wire points (`shows_own_wire`): none unless given.
@@ -448,7 +487,9 @@ def test_a_faint_wire_seen_in_a_quarter_of_the_segments_doubts_the_winner():
     )
 
     def faint(y_px, offsets):
-        return _hyp(0.25, [0.1, 0.1], points_px=np.stack([x, np.full(20, y_px)], 1), offsets_px=offsets)
+        return _hyp(
+            0.25, [0.1, 0.1], points_px=np.stack([x, np.full(20, y_px)], 1), offsets_px=offsets
+        )
 
     tight = rng.normal(0.0, 0.2, 20)
     spread = rng.uniform(-1.5, 1.5, 20)
