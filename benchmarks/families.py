@@ -192,6 +192,12 @@ def run_scene(family: int, i: int, spec, set_seed: int, noisy: bool, fail_dir: P
         "ok_wrong_half_fwhm": bool(ok and rms > HALF_FWHM * fwhm),
         "lost": bool(not ok and rms <= RMS_OK_PX),
         "diagnostics": scalars(m.diagnostics) if m is not None else {},
+        # Every conductor hypothesis the choice saw (sag, click and end
+        # chi-square, support, checks' inputs): a rule on them can be
+        # re-judged from the stored run, without measuring again.
+        "hypotheses": [scalars(h) for h in (m.diagnostics.get("hypotheses") or [])]
+        if m is not None
+        else [],
         "perturbation": perturbation,
         "time_s": {"render": t_render, "support": t_support, "measure": t_measure},
     }
