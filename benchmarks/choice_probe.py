@@ -70,12 +70,15 @@ def probe(family: int, seed: int, i: int) -> None:
         ch = original(hyps)
         for j, h in enumerate(hyps):
             st = h.stations
-            rms = np.sqrt(
-                np.mean(bs.polyline_distance_px(np.asarray(h.curve_px, float), truth) ** 2)
-            )
+            rms = bs.curve_rms(h.curve_px, truth)["rms_px"]  # families.py's "right" measure
             mark = "*" if j == ch.index else ("r" if j in ch.competitors else " ")
             beside = np.flatnonzero(st.segments == RF.SEG_BESIDE)
-            halves = half_states(st, np.asarray(h.curve_px, float), gray)[beside].tolist()
+            # The halves need the curve's own ridge map: only where a segment reads beside.
+            halves = (
+                half_states(st, np.asarray(h.curve_px, float), gray)[beside].tolist()
+                if len(beside)
+                else []
+            )
             print(
                 f"  h{j}{mark} sag {h.sag_m:.3f} m, {rms:5.2f} px off, click chi2 {h.click_chi2:5.2f}, "
                 f"end chi2 {h.end_chi2:5.2f}, support {h.support:.2f}, {h.source}\n"

@@ -401,18 +401,19 @@ def _choice_message(fit, rec, model) -> str:
     if ch.reason in ("rival", "fainter_rival"):
         others = [fit.hypotheses[j] for j in ch.competitors]
         sags = ", ".join(f"{h.sag_m:.3f} m" for h in [win, *others])
-        apart_px = max(
-            (C.curves_max_apart_px(h.curve_px, win.curve_px) for h in others), default=np.inf
-        )
-        if ch.reason == "rival" and apart_px <= SAME_RIDGE_WIDTHS * st.lsf_std_px:
-            return (
-                f"{1 + len(others)} curves never more than {apart_px:.1f} px apart, within one "
-                f"ridge of the photo, fit the clicked ends about equally well (candidate sags "
-                f"{sags}; confidence {ch.confidence:.2f}): one wire fitted two ways, or two "
-                "wires merged in the photo. Zoom in and click the attachment points exactly, "
-                "or retake closer, sharper, or from where no other wire runs alongside."
-            )
         if ch.reason == "rival":
+            apart_px = max(
+                (C.curves_max_apart_px(h.curve_px, win.curve_px) for h in others), default=np.inf
+            )
+            if apart_px <= SAME_RIDGE_WIDTHS * st.lsf_std_px:
+                return (
+                    f"{1 + len(others)} curves never more than {apart_px:.1f} px apart, within "
+                    f"one ridge of the photo, fit the clicked ends about equally well (candidate "
+                    f"sags {sags}; confidence {ch.confidence:.2f}): one wire fitted two ways, or "
+                    "two wires merged in the photo. Zoom in and click the attachment points "
+                    "exactly, or retake closer, sharper, or from where no other wire runs "
+                    "alongside."
+                )
             return (
                 f"{1 + len(others)} conductors fit the clicked ends about equally well (candidate "
                 f"sags {sags}; confidence {ch.confidence:.2f}): the clicks cannot tell which wire "
