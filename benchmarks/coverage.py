@@ -262,16 +262,25 @@ def crowding(m) -> dict:
     }
 
 
-def run_trial(
-    i: int, spec, seed: int, use_mcmc: bool, mcmc_options: dict | None, family: int = 1
-) -> dict:
+def trial_inputs(family: int, spec, seed: int, i: int):
+    """Trial i's scene and what the crew hands in: (spec as rendered, scene,
+    its summary, the stated uncertainties, the perturbed record, the inputs'
+    actual errors), from the trial's own random stream (the probes rebuild a
+    trial with it)."""
     spec, scene = render_trial(family, spec, i)
-    gray = scene.gray()
     rng = np.random.default_rng([seed, i, 7])
     info = scene_summary(spec, scene)
     f_px = 0.5 * (spec.camera["fx"] + spec.camera["fy"])
     unc = draw_uncertainties(rng, info["lab"], info["has_distortion"], f_px)
     rec, err = perturbed_record(scene, unc, rng)
+    return spec, scene, info, unc, rec, err
+
+
+def run_trial(
+    i: int, spec, seed: int, use_mcmc: bool, mcmc_options: dict | None, family: int = 1
+) -> dict:
+    spec, scene, info, unc, rec, err = trial_inputs(family, spec, seed, i)
+    gray = scene.gray()
     t0 = time.perf_counter()
     m = measure(
         rec,

@@ -53,14 +53,10 @@ def offsets_along(curve_px: np.ndarray, other_px: np.ndarray, n: int = N_SEGMENT
 
 
 def probe(family: int, seed: int, i: int) -> str:
-    spec, scene = cov.render_trial(family, cov.specs_of(family, i + 1, seed)[i], i)
+    _, scene, _, unc, rec, _ = cov.trial_inputs(
+        family, cov.specs_of(family, i + 1, seed)[i], seed, i
+    )
     gray = scene.gray()
-    # The trial's own random stream, as `coverage.run_trial` draws it.
-    rng = np.random.default_rng([seed, i, 7])
-    info = cov.scene_summary(spec, scene)
-    f_px = 0.5 * (spec.camera["fx"] + spec.camera["fy"])
-    unc = cov.draw_uncertainties(rng, info["lab"], info["has_distortion"], f_px)
-    rec, _ = cov.perturbed_record(scene, unc, rng)
     m = measure(rec, image=gray, uncertainty="none")
     truth = np.asarray(scene.truth["centreline_px"], float)
     fit = m.fit

@@ -335,16 +335,18 @@ def budget_rows(
     return rows
 
 
-def linear_budget(fit, rec, camera: Camera) -> Linear:
+def joint_optimum(fit, rec, camera: Camera):
+    """The measurement model's optimum for `fit`'s wire points (anything with
+    `k`, `ends_px`, `stations` and `model`: a fit or one conductor
+    hypothesis), every stated input free within its prior: (problem with
+    its wire scale, theta, free indices, inflation of the wire scale).
+    1. optimum with a unit wire scale, 2. wire scale from its residuals
+    (dof-corrected, autocorrelation-inflated), 3. optimum again."""
     problem, theta0 = build_problem(fit, rec, camera)
-    std = np.asarray(problem.prior_std)
-    free_idx = np.flatnonzero(std > 0)
+    free_idx = np.flatnonzero(np.asarray(problem.prior_std) > 0)
     fi = _aot.to_device(free_idx)
-    m_pad = int(problem.wire_px.shape[0])
     real = np.asarray(problem.weights) > 0
     m = int(real.sum())
-    # 1. optimum with a unit wire scale, 2. wire scale from its residuals
-    # (dof-corrected, autocorrelation-inflated), 3. optimum again.
     theta, _ = _solve(problem, _aot.to_device(theta0), fi, len(free_idx))
     r_w = np.asarray(_wire_residuals_jit(problem, theta))[real]
     n_eff_params = 5  # k and the 4 end coordinates are what the wire points pin down
@@ -353,6 +355,16 @@ def linear_budget(fit, rec, camera: Camera) -> Linear:
     sigma_wire = float(np.sqrt(max(s2, 1e-8) * inflation))
     problem = eqx.tree_at(lambda p: p.wire_sigma_px, problem, jnp.asarray(sigma_wire))
     theta, _ = _solve(problem, theta, fi, len(free_idx))
+    return problem, theta, free_idx, inflation
+
+
+def linear_budget(fit, rec, camera: Camera) -> Linear:
+    problem, theta, free_idx, inflation = joint_optimum(fit, rec, camera)
+    std = np.asarray(problem.prior_std)
+    fi = _aot.to_device(free_idx)
+    m_pad = int(problem.wire_px.shape[0])
+    m = int(np.sum(np.asarray(problem.weights) > 0))
+    sigma_wire = float(problem.wire_sigma_px)
     J, g, r, sag = _jacobians(problem, theta, fi, len(free_idx))
     J, g = np.asarray(J), np.asarray(g)
     C = np.linalg.pinv(J.T @ J)
