@@ -162,3 +162,40 @@ def map_scenes(fn, items, dask_workers: int = 0):
             else:
                 value, seconds = o.value
                 yield o.item, value, None, seconds
+
+
+def hypothesis_rows(m, truth_centreline_px) -> list[dict]:
+    """Every conductor hypothesis the final choice saw, each as its scalars
+    (`Hypothesis.as_dict`) plus what a rule on them may read offline: its own
+    checks' verdict (`_conductor.own_checks`), its per-segment states, how far
+    it lies from the winner (RMS and max px), whether it shows a wire of its
+    own beside the winner (`_conductor.shows_own_wire`), and its RMS to the
+    true centreline (for judging, never for choosing). A rule that only turns
+    an ok answer into a refusal can then be re-judged exactly from the stored
+    run: the choice is a function of these hypotheses."""
+    import broad_set as bs
+
+    from sagjax import _conductor as C
+
+    fit = getattr(m, "fit", None) if m is not None else None
+    if fit is None or not getattr(fit, "hypotheses", None):
+        return [scalars(h) for h in ((m.diagnostics.get("hypotheses") if m else None) or [])]
+    win_i = fit.choice.index
+    win = fit.hypotheses[win_i]
+    truth = np.asarray(truth_centreline_px, float)
+    rows = []
+    for j, h in enumerate(fit.hypotheses):
+        status, reason, _ = C.own_checks(h)
+        row = scalars(h.as_dict())
+        row |= {
+            "winner": j == win_i,
+            "own_status": status,
+            "own_reason": reason,
+            "segments": np.asarray(h.stations.segments).astype(int).tolist(),
+            "apart_px": 0.0 if j == win_i else C.curves_apart_px(h.curve_px, win.curve_px),
+            "apart_max_px": 0.0 if j == win_i else C.curves_max_apart_px(h.curve_px, win.curve_px),
+            "shows_own_wire": False if j == win_i else bool(C.shows_own_wire(h, win)),
+            "rms_to_truth_px": bs.curve_rms(h.curve_px, truth)["rms_px"],
+        }
+        rows.append(row)
+    return rows

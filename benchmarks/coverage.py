@@ -60,7 +60,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import broad_set as bs  # noqa: E402
-from _common import RESULTS, map_scenes, scalars, write_results  # noqa: E402
+from _common import RESULTS, hypothesis_rows, map_scenes, scalars, write_results  # noqa: E402
 
 from sagjax import measure, synth  # noqa: E402
 from sagjax._conductor import curves_apart_px, two_lines_resolved  # noqa: E402
@@ -315,6 +315,9 @@ def run_trial(
         else None,
         "diagnostics": scalars(m.diagnostics),
         **crowding(m),
+        # Every hypothesis the choice saw (benchmarks/_common.hypothesis_rows):
+        # a rule that only refuses more can be re-judged from the checkpoint.
+        "hypotheses": hypothesis_rows(m, np.asarray(scene.truth["centreline_px"], float)),
         # How far the fitted curve is from the true wire (ok on a wrong curve:
         # > 1 px RMS, as in benchmarks/families.py), and the scene's blur.
         "curve_rms_px": bs.curve_rms(m.curve_px, np.asarray(scene.truth["centreline_px"], float))[

@@ -52,7 +52,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import broad_set as bs  # noqa: E402  (shared geometry, diagnosis and picture helpers)
-from _common import RESULTS, scalars, write_results  # noqa: E402
+from _common import RESULTS, hypothesis_rows, scalars, write_results  # noqa: E402
 from paper_tables import library_line, library_state  # noqa: E402
 
 import sagjax  # noqa: E402
@@ -195,9 +195,7 @@ def run_scene(family: int, i: int, spec, set_seed: int, noisy: bool, fail_dir: P
         # Every conductor hypothesis the choice saw (sag, click and end
         # chi-square, support, checks' inputs): a rule on them can be
         # re-judged from the stored run, without measuring again.
-        "hypotheses": [scalars(h) for h in (m.diagnostics.get("hypotheses") or [])]
-        if m is not None
-        else [],
+        "hypotheses": hypothesis_rows(m, tp),
         "perturbation": perturbation,
         "time_s": {"render": t_render, "support": t_support, "measure": t_measure},
     }
