@@ -36,6 +36,13 @@ Rules (each stated with where its threshold was chosen):
   `CLICK_MARGIN`): the rule's `doubts_winner` widened to every such curve,
   whatever its support. No new threshold. Needs the session-25 hypothesis
   rows.
+- `noise_scatter` (variant NX): a competitor's looser wire points exclude
+  it (`_conductor.scatter_log_odds`) only where they are also looser in
+  units of their own noise: the misfit ratio T / (T - E^2) of the mean
+  square T and the excess E (`_refine.excess_scatter`), compared as
+  (N_SEGMENTS / 2) ln(q_j / q_winner). The trigger was noisy f2 seed 33
+  #67: a faint true wire lost to a clean neighbour on its noisier points.
+  No new threshold. Needs the session-25 hypothesis rows.
 
 Run: `python benchmarks/rejudge.py FILE [FILE ...] [--rules main,scatter_w,fainter_any]`.
 Prints Markdown; writes nothing.
@@ -93,10 +100,49 @@ def refuse_fainter_any(row: dict) -> bool | None:
     return False
 
 
+def _misfit_ratio(h: dict) -> float:
+    """T / (T - E^2): a hypothesis's wire-point scatter about its curve over
+    their own noise (T the mean square, E the excess, `_refine.excess_scatter`);
+    1 where no excess was measured."""
+    t = float(h["wire_residual_rms_px"]) ** 2
+    e = h.get("wire_excess_scatter_px")
+    e2 = 0.0 if e is None or not np.isfinite(e) else float(e) ** 2
+    return t / (t - e2) if t > e2 > 0.0 else 1.0
+
+
+def _scatter_lo(h: dict, win: dict) -> float:
+    """`_conductor.scatter_log_odds` from stored rows."""
+    s_h, s_w = float(h["wire_residual_rms_px"]), float(win["wire_residual_rms_px"])
+    if not (np.isfinite(s_h) and np.isfinite(s_w)) or s_w <= 0:
+        return 0.0
+    return float(len(h["segments"]) * np.log(max(s_h / s_w, 1e-9)))
+
+
+def refuse_noise_scatter(row: dict) -> bool | None:
+    """Variant NX: a competitor's looser wire points exclude it only where
+    they are also looser in units of their own noise (see the docstring)."""
+    hyps = row.get("hypotheses") or []
+    if not hyps or "own_reason" not in hyps[0]:
+        return None
+    win = next(h for h in hyps if h["winner"])
+    if win["own_reason"] not in C.WIRE_LIKE:
+        return False
+    n_seg = len(win["segments"])
+    for h in hyps:
+        if h["winner"] or h["own_reason"] not in C.COMPETING:
+            continue
+        log_odds = 0.5 * (h["click_chi2"] - win["click_chi2"])
+        s_new = 0.5 * n_seg * np.log(_misfit_ratio(h) / _misfit_ratio(win))
+        if max(log_odds, min(_scatter_lo(h, win), s_new)) < C.CLICK_MARGIN:
+            return True
+    return False
+
+
 RULES = {
     "main": lambda row: False,
     "scatter_w": refuse_scatter_w,
     "fainter_any": refuse_fainter_any,
+    "noise_scatter": refuse_noise_scatter,
 }
 
 
