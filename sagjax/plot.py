@@ -1,8 +1,9 @@
 """Pictures for a measurement. Matplotlib is imported here only, lazily.
 
 - `overlay`: the photo with the clicked and refined ends, the fitted curve
-  and the chord, zoomed insets at both ends and at the point of largest sag,
-  and the sag (with its interval) written on it.
+  and the chord, zoomed insets at both ends and at the point of largest sag
+  (where the curve is drawn as two rails either side of it, so that the wire
+  stays visible between them), and the sag (with its interval) written on it.
 - `overlay_photo`: every conductor of one photo (`sagjax.measure_photo`) on
   one picture, each curve in its colour with its status, lowest points marked.
 - `fitness_profile`: fitness against the searched sag/span ratio.
@@ -105,6 +106,23 @@ def _mark_lowest(ax, m, color="#ffd60a", label=True) -> None:
     )
 
 
+INSET_RAIL_WIDTHS = 2.5  # the insets' rails: this many line-spread stds either side
+INSET_RAIL_MIN_PX = 2.0
+
+
+def inset_rails_px(curve_px: np.ndarray, measurement) -> list[np.ndarray]:
+    """The fitted curve moved along its normals to either side, by
+    INSET_RAIL_WIDTHS line-spread stds of the wire (at least
+    INSET_RAIL_MIN_PX): a wire on the fit shows centred between the two."""
+    from ._refine import offset_curve
+
+    lsf_px = (measurement.diagnostics or {}).get("lsf_std_px")
+    gap = INSET_RAIL_MIN_PX
+    if lsf_px is not None and np.isfinite(lsf_px):
+        gap = max(gap, INSET_RAIL_WIDTHS * float(lsf_px))
+    return [offset_curve(curve_px, side * gap) for side in (-1.0, 1.0)]
+
+
 def overlay(measurement, record, out_path: str | Path | None = None, *, image=None, dpi: int = 110):
     """Draw the fit on the photo; writes `out_path` (PNG) if given, returns the figure."""
     plt = _mpl()
@@ -151,12 +169,18 @@ def overlay(measurement, record, out_path: str | Path | None = None, *, image=No
         for i, (label, c) in enumerate(spots):
             a = fig.add_axes([0.03 + i * 0.33, 0.02, 0.28, 0.26])
             a.imshow(image, interpolation="nearest")
-            a.plot(curve[:, 0], curve[:, 1], "-", color="#ff3b30", lw=0.8, alpha=0.8)
+            # Rails either side of the curve, not the curve itself: at this
+            # zoom a line drawn on the wire hides the wire, and what the crew
+            # checks here is that the wire runs centred between them.
+            for rail in inset_rails_px(curve, m):
+                a.plot(rail[:, 0], rail[:, 1], "-", color="#ff3b30", lw=0.8, alpha=0.9)
             a.plot(clicked[:, 0], clicked[:, 1], "x", color="yellow", ms=8, mew=1.5)
             a.plot(used[:, 0], used[:, 1], "o", mfc="none", mec="#30d158", ms=9, mew=1.2)
             a.set_xlim(c[0] - half * 1.5, c[0] + half * 1.5)
             a.set_ylim(c[1] + half, c[1] - half)
-            a.set_title(f"{label} (x{W / (3 * half):.0f})", fontsize=8)
+            a.set_title(
+                f"{label} (x{W / (3 * half):.0f}; the curve: between the rails)", fontsize=8
+            )
             a.set_xticks([])
             a.set_yticks([])
     if out_path is not None:

@@ -731,6 +731,31 @@ def test_browser_zoom_loads_full_resolution_and_a_marker_drags(page):
     assert pg.evaluate("window.sagjax.state.ends[1]") is None  # a drag is not a click
 
 
+def test_browser_rails_match_the_saved_overlays(page):
+    """Zoomed in, the page draws the curve as two rails either side of the
+    wire, at the gap and on the sides the saved overlay's insets use
+    (`sagjax.plot.inset_rails_px`)."""
+    import types
+
+    import numpy as np
+
+    from sagjax import plot
+
+    x = np.linspace(0.0, 400.0, 201)
+    curve = np.stack([x, 100.0 + 2e-4 * (x - 200.0) ** 2], axis=1)
+    for diag in ({"lsf_std_px": 1.2}, {"lsf_std_px": 0.3}, {}):
+        d = {"curve_px": curve.tolist(), "diagnostics": diag}
+        gap = pg_gap = page.evaluate("d => window.sagjax.railGapPx(d)", d)
+        js = np.asarray(
+            page.evaluate("([c, g]) => window.sagjax.rails(c, g)", [d["curve_px"], gap])
+        )
+        py = plot.inset_rails_px(curve, types.SimpleNamespace(diagnostics=diag))
+        assert pg_gap == pytest.approx(max(plot.INSET_RAIL_MIN_PX, 2.5 * diag.get("lsf_std_px", 0)))
+        # Same sides, same places, away from the polyline's ends (where the
+        # two difference schemes differ by a fraction of a pixel).
+        np.testing.assert_allclose(js[:, 5:-5], np.asarray(py)[:, 5:-5], atol=0.01)
+
+
 # ----------------------------------------------------------------------------- shutdown
 
 

@@ -96,8 +96,6 @@ def test_report_never_overwrites_an_input(tmp_path):
     assert photo.read_bytes() == before
 
 
-
-
 def test_report_opens_in_headless_chromium(demo_report, tmp_path):
     sync_playwright = sync_playwright_or_skip()
     path, line = demo_report
@@ -127,3 +125,32 @@ def test_report_opens_in_headless_chromium(demo_report, tmp_path):
             browser.close()
     assert not errors
     assert requests == [path.resolve().as_uri()], "the report must load nothing else"
+
+
+def test_overlay_insets_draw_rails_either_side_of_the_curve():
+    """The insets show the wire between two rails, at 2.5 line-spread stds
+    (2 px at least), one on each side, not a line drawn over the wire."""
+    import types
+
+    import numpy as np
+
+    from sagjax import plot
+
+    x = np.linspace(0.0, 400.0, 401)
+    curve = np.stack([x, 100.0 + 2e-4 * (x - 200.0) ** 2], axis=1)
+
+    def gaps_px(rail):
+        d = np.linalg.norm(rail[:, None, :] - curve[None, :, :], axis=-1).min(axis=1)
+        return d[20:-20]  # away from the polyline's open ends
+
+    wide = plot.inset_rails_px(curve, types.SimpleNamespace(diagnostics={"lsf_std_px": 1.2}))
+    assert len(wide) == 2
+    for rail in wide:
+        np.testing.assert_allclose(gaps_px(rail), 3.0, atol=0.02)
+    # One above the curve, one below it (image y grows downward).
+    assert np.sign(np.mean(wide[0][:, 1] - curve[:, 1])) != np.sign(
+        np.mean(wide[1][:, 1] - curve[:, 1])
+    )
+    for diag in ({"lsf_std_px": 0.3}, {}):
+        for rail in plot.inset_rails_px(curve, types.SimpleNamespace(diagnostics=diag)):
+            np.testing.assert_allclose(gaps_px(rail), plot.INSET_RAIL_MIN_PX, atol=0.02)

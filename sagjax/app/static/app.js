@@ -141,19 +141,44 @@ function drawScene(ctx, v, w, h, crop) {
   drawEnds(ctx, v);
 }
 
+// Rails: at this zoom (canvas px per photo px) and beyond, 2.5 line-spread
+// stds (at least 2 photo px) either side of the curve, as in the saved overlay.
+const RAIL_MIN_ZOOM = 4, RAIL_WIDTHS = 2.5, RAIL_MIN_PX = 2;
+
+function railGapPx(d) {
+  const lsf = d.diagnostics && d.diagnostics.lsf_std_px;
+  return Number.isFinite(lsf) ? Math.max(RAIL_MIN_PX, RAIL_WIDTHS * lsf) : RAIL_MIN_PX;
+}
+
+// The polyline moved by +-gap photo px along its normals (central differences).
+function rails(curve, gap) {
+  const n = curve.length;
+  const normal = curve.map((_, i) => {
+    const [xa, ya] = curve[Math.max(0, i - 1)], [xb, yb] = curve[Math.min(n - 1, i + 1)];
+    const len = Math.hypot(xb - xa, yb - ya) || 1;
+    return [-(yb - ya) / len, (xb - xa) / len];
+  });
+  return [-1, 1].map((side) => curve.map(([x, y], i) => [x + side * gap * normal[i][0], y + side * gap * normal[i][1]]));
+}
+
 function drawResult(ctx, v) {
   if (Array.isArray(S.result)) { S.result.forEach((d, i) => drawConductorResult(ctx, v, d, i)); return; }
   const d = S.result;
   if (!d || !d.curve_px || d.curve_px.length < 2) return;
   ctx.save();
   ctx.globalAlpha = S.resultStale ? 0.35 : 1;
-  const pts = d.curve_px.map(([x, y]) => photoToCanvas(x, y, v));
   const segs = (d.diagnostics && d.diagnostics.segments) || [];
   ctx.lineWidth = 1.6;
-  if (d.status === "ok" || !segs.length) {
-    ctx.strokeStyle = "#ff3b30";
-    polyline(ctx, pts);
-  } else {
+  // Zoomed in, a line drawn on the wire hides it: the curve is then drawn
+  // as two rails either side (sagjax.plot.inset_rails_px), the wire between.
+  const lines = v.s >= RAIL_MIN_ZOOM ? rails(d.curve_px, railGapPx(d)) : [d.curve_px];
+  for (const line of lines) {
+    const pts = line.map(([x, y]) => photoToCanvas(x, y, v));
+    if (d.status === "ok" || !segs.length) {
+      ctx.strokeStyle = "#ff3b30";
+      polyline(ctx, pts);
+      continue;
+    }
     const n = segs.length;
     for (let k = 0; k < n; k++) {
       const i0 = Math.floor((k * (pts.length - 1)) / n), i1 = Math.ceil(((k + 1) * (pts.length - 1)) / n);
@@ -953,7 +978,7 @@ async function pollWarm() {
 
 // ------------------------------------------------------------------ start
 
-window.sagjax = { imageToClient, clientToImage, photoToCanvas, canvasToPhoto, state: S, recordFromPage, openRecord, openPhoto, selectConductor };
+window.sagjax = { imageToClient, clientToImage, photoToCanvas, canvasToPhoto, state: S, recordFromPage, openRecord, openPhoto, selectConductor, rails, railGapPx };
 
 setupViewer();
 renderConductors();
