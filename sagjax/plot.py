@@ -138,7 +138,9 @@ def overlay(measurement, record, out_path: str | Path | None = None, *, image=No
     clicked = np.asarray(m.ends_px_clicked)
     used = np.asarray(m.ends_px)
     fig = plt.figure(figsize=(12, 8.5))
-    ax = fig.add_axes([0.03, 0.30, 0.94, 0.64])
+    title = _title(m)
+    # Room above the photo for every line of the title (a refusal's has three).
+    ax = fig.add_axes([0.03, 0.30, 0.94, 0.64 - 0.022 * title.count("\n")])
     ax.imshow(image, interpolation="lanczos" if max(H, W) < 3000 else "antialiased")
     if len(curve):
         ax.plot(curve[:, 0], curve[:, 1], "-", color="#ff3b30", lw=1.0, label="fitted curve")
@@ -158,7 +160,7 @@ def overlay(measurement, record, out_path: str | Path | None = None, *, image=No
     _mark_lowest(ax, m)
     ax.set_xlim(-0.5, W - 0.5)
     ax.set_ylim(H - 0.5, -0.5)
-    ax.set_title(_title(m), fontsize=11)
+    ax.set_title(title, fontsize=11)
     ax.legend(loc="lower right", fontsize=8, framealpha=0.7)
     ax.set_xticks([])
     ax.set_yticks([])

@@ -154,3 +154,34 @@ def test_overlay_insets_draw_rails_either_side_of_the_curve():
     for diag in ({"lsf_std_px": 0.3}, {}):
         for rail in plot.inset_rails_px(curve, types.SimpleNamespace(diagnostics=diag)):
             np.testing.assert_allclose(gaps_px(rail), plot.INSET_RAIL_MIN_PX, atol=0.02)
+
+
+def test_overlay_title_of_a_refusal_stays_on_the_picture():
+    """A refusal's three-line message fits above the photo, none of it cut off."""
+    import types
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import numpy as np
+
+    from sagjax import plot
+
+    x = np.linspace(100.0, 900.0, 81)
+    curve = np.stack([x, 200.0 + 3e-4 * (x - 500.0) ** 2], axis=1)
+    m = types.SimpleNamespace(
+        status="ambiguous",
+        message="the fitted curve runs beside a visible wire rather than on it " * 6,
+        curve_px=curve,
+        ends_px_clicked=curve[[0, -1]],
+        ends_px=curve[[0, -1]],
+        diagnostics={"lsf_std_px": 1.0},
+        engineering=None,
+    )
+    image = np.full((600, 1000, 3), 180, np.uint8)
+    fig = plot.overlay(m, None, image=image)
+    fig.canvas.draw()
+    title = fig.axes[0].title
+    assert title.get_text().count("\n") == 2  # wrapped to three lines
+    box = title.get_window_extent(fig.canvas.get_renderer())
+    assert box.y1 <= fig.bbox.y1 and box.y0 >= 0
