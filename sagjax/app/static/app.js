@@ -210,7 +210,9 @@ function drawConductorResult(ctx, v, d, i) {
   ctx.strokeStyle = COLOURS[i % COLOURS.length];
   ctx.lineWidth = i === S.active ? 2.2 : 1.6;
   ctx.setLineDash(d.status === "ok" ? [] : [6, 4]);
-  polyline(ctx, pts);
+  // Zoomed in, rails either side of the wire, as for a single conductor.
+  const lines = v.s >= RAIL_MIN_ZOOM ? rails(d.curve_px, railGapPx(d)) : [d.curve_px];
+  for (const line of lines) polyline(ctx, line.map(([x, y]) => photoToCanvas(x, y, v)));
   ctx.setLineDash([]);
   const [mx, my] = pts[Math.floor(pts.length / 2)];
   ctx.fillStyle = ctx.strokeStyle; ctx.font = "bold 12px system-ui";
