@@ -179,7 +179,7 @@ def hypothesis_rows(m, truth_centreline_px) -> list[dict]:
 
     fit = getattr(m, "fit", None) if m is not None else None
     if fit is None or not getattr(fit, "hypotheses", None):
-        return [scalars(h) for h in ((m.diagnostics.get("hypotheses") if m else None) or [])]
+        return []  # no conductor choice made (no measurement, or the paper's method)
     win_i = fit.choice.index
     win = fit.hypotheses[win_i]
     truth = np.asarray(truth_centreline_px, float)

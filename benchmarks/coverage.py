@@ -281,6 +281,7 @@ def run_trial(
 ) -> dict:
     spec, scene, info, unc, rec, err = trial_inputs(family, spec, seed, i)
     gray = scene.gray()
+    truth_px = np.asarray(scene.truth["centreline_px"], float)
     t0 = time.perf_counter()
     m = measure(
         rec,
@@ -317,12 +318,10 @@ def run_trial(
         **crowding(m),
         # Every hypothesis the choice saw (benchmarks/_common.hypothesis_rows):
         # a rule that only refuses more can be re-judged from the checkpoint.
-        "hypotheses": hypothesis_rows(m, np.asarray(scene.truth["centreline_px"], float)),
+        "hypotheses": hypothesis_rows(m, truth_px),
         # How far the fitted curve is from the true wire (ok on a wrong curve:
         # > 1 px RMS, as in benchmarks/families.py), and the scene's blur.
-        "curve_rms_px": bs.curve_rms(m.curve_px, np.asarray(scene.truth["centreline_px"], float))[
-            "rms_px"
-        ]
+        "curve_rms_px": bs.curve_rms(m.curve_px, truth_px)["rms_px"]
         if m.curve_px is not None
         else None,
         "lsf_fwhm_px": scene.truth.get("lsf_fwhm_px"),

@@ -53,6 +53,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -80,24 +81,47 @@ def refuse_scatter_w(row: dict) -> bool:
     return bool(np.isfinite(ratio) and ratio > SCATTER_W)
 
 
-def refuse_fainter_any(row: dict) -> bool | None:
-    """None where the run did not store the hypothesis rows this reads."""
+def _stored_hypotheses(row: dict) -> tuple[dict, list[dict]] | None:
+    """(the winner, the other hypotheses) of a stored answer; None where the
+    run did not store the session-25 hypothesis rows the rules read."""
     hyps = row.get("hypotheses") or []
     if not hyps or "own_reason" not in hyps[0]:
         return None
-    win = next(h for h in hyps if h["winner"])
+    return next(h for h in hyps if h["winner"]), [h for h in hyps if not h["winner"]]
+
+
+def _click_log_odds(h: dict, win: dict) -> float:
+    """How much better the clicks fit the winner than h (`_conductor.choose`)."""
+    return 0.5 * (h["click_chi2"] - win["click_chi2"])
+
+
+def _as_hypothesis(h: dict) -> SimpleNamespace:
+    """A stored row with what `_conductor.scatter_log_odds` reads of a
+    `Hypothesis`, so that the estimator's own function judges it."""
+    stations = SimpleNamespace(
+        residual_rms_px=float(h["wire_residual_rms_px"]), segments=np.asarray(h["segments"])
+    )
+    return SimpleNamespace(stations=stations)
+
+
+def _scatter_lo(h: dict, win: dict) -> float:
+    return C.scatter_log_odds(_as_hypothesis(h), _as_hypothesis(win))
+
+
+def refuse_fainter_any(row: dict) -> bool | None:
+    """None where the run did not store the hypothesis rows this reads."""
+    stored = _stored_hypotheses(row)
+    if stored is None:
+        return None
+    win, others = stored
     w = float(win["lsf_std_px"])
-    for h in hyps:
-        if h["winner"] or h["own_reason"] != "partial":
-            continue
-        log_odds = 0.5 * (h["click_chi2"] - win["click_chi2"])
-        if (
-            h["beside_segments"] <= C.MAX_BESIDE_SEGMENTS
-            and h["apart_px"] >= C.FAINT_FAR_WIDTHS * w
-            and log_odds < C.CLICK_MARGIN
-        ):
-            return True
-    return False
+    return any(
+        h["own_reason"] == "partial"
+        and h["beside_segments"] <= C.MAX_BESIDE_SEGMENTS
+        and h["apart_px"] >= C.FAINT_FAR_WIDTHS * w
+        and _click_log_odds(h, win) < C.CLICK_MARGIN
+        for h in others
+    )
 
 
 def _misfit_ratio(h: dict) -> float:
@@ -110,30 +134,21 @@ def _misfit_ratio(h: dict) -> float:
     return t / (t - e2) if t > e2 > 0.0 else 1.0
 
 
-def _scatter_lo(h: dict, win: dict) -> float:
-    """`_conductor.scatter_log_odds` from stored rows."""
-    s_h, s_w = float(h["wire_residual_rms_px"]), float(win["wire_residual_rms_px"])
-    if not (np.isfinite(s_h) and np.isfinite(s_w)) or s_w <= 0:
-        return 0.0
-    return float(len(h["segments"]) * np.log(max(s_h / s_w, 1e-9)))
-
-
 def refuse_noise_scatter(row: dict) -> bool | None:
     """Variant NX: a competitor's looser wire points exclude it only where
     they are also looser in units of their own noise (see the docstring)."""
-    hyps = row.get("hypotheses") or []
-    if not hyps or "own_reason" not in hyps[0]:
+    stored = _stored_hypotheses(row)
+    if stored is None:
         return None
-    win = next(h for h in hyps if h["winner"])
+    win, others = stored
     if win["own_reason"] not in C.WIRE_LIKE:
         return False
     n_seg = len(win["segments"])
-    for h in hyps:
-        if h["winner"] or h["own_reason"] not in C.COMPETING:
+    for h in others:
+        if h["own_reason"] not in C.COMPETING:
             continue
-        log_odds = 0.5 * (h["click_chi2"] - win["click_chi2"])
         s_new = 0.5 * n_seg * np.log(_misfit_ratio(h) / _misfit_ratio(win))
-        if max(log_odds, min(_scatter_lo(h, win), s_new)) < C.CLICK_MARGIN:
+        if max(_click_log_odds(h, win), min(_scatter_lo(h, win), s_new)) < C.CLICK_MARGIN:
             return True
     return False
 
