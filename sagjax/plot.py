@@ -168,13 +168,14 @@ def overlay(measurement, record, out_path: str | Path | None = None, *, image=No
         j = _sag_point(curve, used)
         spots = [("end 1", used[0]), ("largest sag", curve[j]), ("end 2", used[1])]
         half = max(12.0, 0.012 * max(H, W))
+        rails = inset_rails_px(curve, m)
         for i, (label, c) in enumerate(spots):
             a = fig.add_axes([0.03 + i * 0.33, 0.02, 0.28, 0.26])
             a.imshow(image, interpolation="nearest")
             # Rails either side of the curve, not the curve itself: at this
             # zoom a line drawn on the wire hides the wire, and what the crew
             # checks here is that the wire runs centred between them.
-            for rail in inset_rails_px(curve, m):
+            for rail in rails:
                 a.plot(rail[:, 0], rail[:, 1], "-", color="#ff3b30", lw=0.8, alpha=0.9)
             a.plot(clicked[:, 0], clicked[:, 1], "x", color="yellow", ms=8, mew=1.5)
             a.plot(used[:, 0], used[:, 1], "o", mfc="none", mec="#30d158", ms=9, mew=1.2)

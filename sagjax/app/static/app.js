@@ -161,6 +161,11 @@ function rails(curve, gap) {
   return [-1, 1].map((side) => curve.map(([x, y], i) => [x + side * gap * normal[i][0], y + side * gap * normal[i][1]]));
 }
 
+// What to stroke for result d in view v: the curve, or zoomed in its two rails.
+function curveLines(d, v) {
+  return v.s >= RAIL_MIN_ZOOM ? rails(d.curve_px, railGapPx(d)) : [d.curve_px];
+}
+
 function drawResult(ctx, v) {
   if (Array.isArray(S.result)) { S.result.forEach((d, i) => drawConductorResult(ctx, v, d, i)); return; }
   const d = S.result;
@@ -171,8 +176,7 @@ function drawResult(ctx, v) {
   ctx.lineWidth = 1.6;
   // Zoomed in, a line drawn on the wire hides it: the curve is then drawn
   // as two rails either side (sagjax.plot.inset_rails_px), the wire between.
-  const lines = v.s >= RAIL_MIN_ZOOM ? rails(d.curve_px, railGapPx(d)) : [d.curve_px];
-  for (const line of lines) {
+  for (const line of curveLines(d, v)) {
     const pts = line.map(([x, y]) => photoToCanvas(x, y, v));
     if (d.status === "ok" || !segs.length) {
       ctx.strokeStyle = "#ff3b30";
@@ -211,8 +215,7 @@ function drawConductorResult(ctx, v, d, i) {
   ctx.lineWidth = i === S.active ? 2.2 : 1.6;
   ctx.setLineDash(d.status === "ok" ? [] : [6, 4]);
   // Zoomed in, rails either side of the wire, as for a single conductor.
-  const lines = v.s >= RAIL_MIN_ZOOM ? rails(d.curve_px, railGapPx(d)) : [d.curve_px];
-  for (const line of lines) polyline(ctx, line.map(([x, y]) => photoToCanvas(x, y, v)));
+  for (const line of curveLines(d, v)) polyline(ctx, line.map(([x, y]) => photoToCanvas(x, y, v)));
   ctx.setLineDash([]);
   const [mx, my] = pts[Math.floor(pts.length / 2)];
   ctx.fillStyle = ctx.strokeStyle; ctx.font = "bold 12px system-ui";
