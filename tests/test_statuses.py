@@ -261,10 +261,14 @@ def test_a_wire_faint_in_the_middle_is_measured_with_the_matched_filter(monkeypa
     from sagjax import _matched as mt
 
     img, rec = scene("faint_middle")
-    m = measure(img, rec=rec)
+    m = measure(img, rec=rec, uncertainty="linear")
     assert m.status == R.OK, m.message
     assert len(m.diagnostics["matched_segments"]) >= 4
-    assert abs(m.sag_m / (RATIO * m.diagnostics["span_m"]) - 1.0) < 0.01
+    # The wire points come from the strong quarters only: a wider interval
+    # than the clean wire's, and the truth inside it.
+    true_sag = RATIO * m.diagnostics["span_m"]
+    lo, hi = m.interval_95_m
+    assert lo < true_sag < hi and abs(m.sag_m / true_sag - 1.0) < 0.02
     # Without the filter the station map alone sees too little of the wire.
     monkeypatch.setattr(mt, "MATCHED_Z_MIN", np.inf)
     m_off = measure(img, rec=rec)
