@@ -91,21 +91,28 @@ def segment_z(
     stations (1 px apart); `segment`: each station's segment index."""
     u, tmpl = line_template(width_px)
     near = np.arange(-NEAR_STEPS, NEAR_STEPS + 1) * (2.0 * width_px / NEAR_STEPS)
-    far = int(NULL_GAP_WIDTHS * width_px) + 4.0 + np.arange(NULL_CURVES, dtype=float)
-    offs = np.concatenate([near, far, -far])
+    gap = int(NULL_GAP_WIDTHS * width_px) + 4
+    # Per station, the template's response at the near offsets (sampled
+    # there) and on the null curves, whose offsets and taps are whole pixels:
+    # one profile 1 px apart across the band serves all of them.
+    q = pts_px[:, None, None, :] + (near[:, None] + u[None, :])[None, :, :, None] * normals[:, None, None, :]
+    near_resp = _sample(gray, q) @ tmpl  # (stations, near)
+    reach = gap + NULL_CURVES - 1 + int(u[-1])
+    v = np.arange(-reach, reach + 1, dtype=float)
+    band = _sample(gray, pts_px[:, None, :] + v[None, :, None] * normals[:, None, :])
+    resp = np.lib.stride_tricks.sliding_window_view(band, len(u), axis=1) @ tmpl  # offset v[j] - u[0]
+    centre = reach + int(u[0])  # index in resp of offset 0
+    far_idx = centre + gap + np.arange(NULL_CURVES)
+    far_resp = np.concatenate([resp[:, far_idx], resp[:, 2 * centre - far_idx]], axis=1)
     z = np.full((n_segments, len(near)), np.nan)
     for i in range(n_segments):
         m = segment == i
         if m.sum() < 5:
             continue
-        q = pts_px[m][None, :, None, :] + (
-            (offs[:, None, None, None] + u[None, None, :, None]) * normals[m][None, :, None, :]
-        )
-        total = (_sample(gray, q) @ tmpl).sum(axis=1)  # (offsets,)
-        null = total[len(near) :]
+        null = far_resp[m].sum(axis=0)
         med = float(np.median(null))
         sd = 1.4826 * float(np.median(np.abs(null - med)))
-        z[i] = (total[: len(near)] - med) / max(sd, 1e-9)
+        z[i] = (near_resp[m].sum(axis=0) - med) / max(sd, 1e-9)
     return z
 
 
