@@ -23,7 +23,11 @@ Data flow (coarse to fine):
    Levenberg-Marquardt polish fits the curve to these wire points (with the
    click prior); the stations then give, per segment of the curve, whether
    it lies on a ridge, beside one, or over none (occlusion), and the
-   wire-localisation residuals used by the uncertainty code.
+   wire-localisation residuals used by the uncertainty code. A segment over
+   none is looked at again with a matched filter on the gray photo
+   (`_matched`, stations 1 px apart, the wire's own line-spread function):
+   a wire too faint for the ridge map there (a bright cloud behind it) is
+   seen by the filter, and the segment counts as on the wire.
 7. The conductor choice (`_conductor.choose`): the clicks decide between the
    curves that lie on a wire along their length; the winner must win
    clearly, and its own checks are in units of the wire's line-spread std
