@@ -37,7 +37,8 @@ one-sided Gaussian tail of 3e-5; the station map's test uses 3.5 on a
 coarser statistic).
 
 Run: `python benchmarks/mf_support_probe.py --family F --seed S [--n 120]
-[--only I,I]`; rows to results/mf_support_probe_f{F}_seed{S}.jsonl, one per
+[--only I,I] [--summary]`; rows to
+results/experiments/mf_support_probe_f{F}_seed{S}.jsonl, one per
 scene, appended (a rerun skips scenes already there), and a summary table
 printed.
 """
@@ -210,7 +211,7 @@ def main() -> int:
     ap.add_argument("--only", default="")
     ap.add_argument("--summary", action="store_true", help="print the stored rows' summary only")
     a = ap.parse_args()
-    out = RESULTS / f"mf_support_probe_f{a.family}_seed{a.seed}.jsonl"
+    out = RESULTS / "experiments" / f"mf_support_probe_f{a.family}_seed{a.seed}.jsonl"
     done = {json.loads(x)["index"] for x in out.read_text().splitlines()} if out.exists() else set()
     if not a.summary:
         specs = F.specs_of(a.family, a.n, a.seed)
