@@ -95,12 +95,17 @@ def segment_z(
     # Per station, the template's response at the near offsets (sampled
     # there) and on the null curves, whose offsets and taps are whole pixels:
     # one profile 1 px apart across the band serves all of them.
-    q = pts_px[:, None, None, :] + (near[:, None] + u[None, :])[None, :, :, None] * normals[:, None, None, :]
+    q = (
+        pts_px[:, None, None, :]
+        + (near[:, None] + u[None, :])[None, :, :, None] * normals[:, None, None, :]
+    )
     near_resp = _sample(gray, q) @ tmpl  # (stations, near)
     reach = gap + NULL_CURVES - 1 + int(u[-1])
     v = np.arange(-reach, reach + 1, dtype=float)
     band = _sample(gray, pts_px[:, None, :] + v[None, :, None] * normals[:, None, :])
-    resp = np.lib.stride_tricks.sliding_window_view(band, len(u), axis=1) @ tmpl  # offset v[j] - u[0]
+    resp = (
+        np.lib.stride_tricks.sliding_window_view(band, len(u), axis=1) @ tmpl
+    )  # offset v[j] - u[0]
     centre = reach + int(u[0])  # index in resp of offset 0
     far_idx = centre + gap + np.arange(NULL_CURVES)
     far_resp = np.concatenate([resp[:, far_idx], resp[:, 2 * centre - far_idx]], axis=1)

@@ -843,7 +843,9 @@ def analyse_stations(
 MATCHED_SPACING_PX = 1.0  # the matched filter's stations: every pixel of arc
 
 
-def with_matched_segments(gray: np.ndarray, st: StationReport, curve_px: np.ndarray) -> StationReport:
+def with_matched_segments(
+    gray: np.ndarray, st: StationReport, curve_px: np.ndarray
+) -> StationReport:
     """`st` with the segments the station map calls empty but the gray
     matched filter sees the wire in (`_matched`) turned ON, and the support
     share raised to at least the share of ON segments (the station map's
