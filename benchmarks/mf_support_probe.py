@@ -32,11 +32,15 @@ change, without touching the estimator:
   `families.py` are the measurement
   (results/experiments/matched_filter_session26.md).
 
-Z_MIN = 4.0 (`_matched.MATCHED_Z_MIN`) was fixed before any run of this
-script (a per-segment one-sided Gaussian tail of 3e-5; the station map's
-test uses 3.5 on a coarser statistic). The filter is the estimator's own
-(`sagjax._matched`), which this script's first version computed with a copy
-of the same arithmetic (checked equal to 1e-14).
+The filter was then built into the estimator (variant MF, commits 62ae25c ..
+8bfede5) and passed its families rule on fresh seed 61, but on 400 noisy
+trials it made 4 of its 14 new ok answers on a wrong curve, and it was
+reverted (the write-up has the numbers). The filter's arithmetic lives here
+again, as it did when these rows were made.
+
+Z_MIN = 4.0 was fixed before any run of this script (a per-segment
+one-sided Gaussian tail of 3e-5; the station map's test uses 3.5 on a
+coarser statistic).
 
 Run: `python benchmarks/mf_support_probe.py --family F --seed S [--n 120]
 [--only I,I] [--summary]`; rows to
@@ -53,6 +57,7 @@ import json
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -62,14 +67,35 @@ from _common import RESULTS  # noqa: E402
 
 import sagjax  # noqa: E402
 from sagjax import _conductor as C  # noqa: E402
-from sagjax import _matched as mt  # noqa: E402
 from sagjax import _refine as RF  # noqa: E402
 from sagjax.synth.support import supportability  # noqa: E402
 
+Z_MIN = 4.0
+NEAR_STEPS = 8  # offsets -2w..2w in steps of w / 4
+NULL_CURVES = 40  # per side
+
+
+def _sample(gray: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    shape = pts.shape[:-1]
+    flat = pts.reshape(-1, 2).astype(np.float32)
+    n = len(flat)
+    cols = 4096
+    rows = -(-n // cols)
+    mx = np.zeros(rows * cols, np.float32)
+    my = np.zeros(rows * cols, np.float32)
+    mx[:n], my[:n] = flat[:, 0], flat[:, 1]
+    out = cv2.remap(
+        gray,
+        mx.reshape(rows, cols),
+        my.reshape(rows, cols),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    return out.ravel()[:n].reshape(shape)
+
 
 def segment_z(gray: np.ndarray, curve_px: np.ndarray, w_px: float) -> np.ndarray:
-    """`_matched.segment_z` on stations 1 px apart over the whole arc (the
-    estimator's skip 3 % at each end; the rows stored here were made so)."""
+    """(16, 2 NEAR_STEPS + 1) matched-filter z per segment at offsets -2w..2w."""
     c = np.asarray(curve_px, float)
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=1))])
     ss = np.arange(0.0, s[-1], 1.0)
@@ -78,15 +104,42 @@ def segment_z(gray: np.ndarray, curve_px: np.ndarray, w_px: float) -> np.ndarray
     tan /= np.maximum(np.linalg.norm(tan, axis=1, keepdims=True), 1e-12)
     nrm = np.stack([-tan[:, 1], tan[:, 0]], 1)
     seg = RF.segment_of(ss / max(s[-1], 1e-9))
-    return mt.segment_z(gray, pts, nrm, seg, RF.N_SEGMENTS, w_px)
+    u = np.arange(-np.ceil(3 * w_px), np.ceil(3 * w_px) + 1)
+    tmpl = np.exp(-0.5 * (u / w_px) ** 2)
+    tmpl -= tmpl.mean()
+    tmpl /= np.linalg.norm(tmpl)
+    near = np.arange(-NEAR_STEPS, NEAR_STEPS + 1) * (2.0 * w_px / NEAR_STEPS)
+    far = int(4 * w_px) + 4 + np.arange(NULL_CURVES, dtype=float)
+    offs = np.concatenate([near, far, -far])
+    z = np.full((RF.N_SEGMENTS, len(near)), np.nan)
+    for i in range(RF.N_SEGMENTS):
+        m = seg == i
+        if m.sum() < 5:
+            continue
+        p = (
+            pts[m][None, :, None, :]
+            + (offs[:, None, None, None] + u[None, None, :, None]) * nrm[m][None, :, None, :]
+        )
+        tot = (_sample(gray, p) @ tmpl).sum(axis=1)
+        null = tot[len(near) :]
+        med = np.median(null)
+        sd = 1.4826 * np.median(np.abs(null - med))
+        z[i] = (tot[: len(near)] - med) / max(sd, 1e-9)
+    return z
 
 
 def mf_hypothesis(h, z: np.ndarray):
-    """h with the segments the filter sees added (`_matched.matched_segments`),
-    its support raised as `_refine.with_matched_segments` does."""
+    """h with segments seen by the matched filter added (module docstring)."""
     st = h.stations
     seg = np.asarray(st.segments)
-    mf = mt.matched_segments(z, seg == RF.SEG_ON, seg == RF.SEG_NONE, RF.ON_TOL_WIDTHS)
+    on = seg == RF.SEG_ON
+    if not on.any() or not np.isfinite(z[on, NEAR_STEPS]).any():
+        return h, 0
+    pol = 1.0 if np.nansum(z[on, NEAR_STEPS]) >= 0 else -1.0
+    zz = np.where(np.isfinite(z), pol * z, -np.inf)
+    peak = np.argmax(zz, axis=1)
+    tol = int(round(RF.ON_TOL_WIDTHS * NEAR_STEPS / 2.0))
+    mf = (zz[:, NEAR_STEPS] >= Z_MIN) & (np.abs(peak - NEAR_STEPS) <= tol) & (seg == RF.SEG_NONE)
     if not mf.any():
         return h, 0
     new_seg = np.where(mf, RF.SEG_ON, seg)

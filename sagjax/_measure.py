@@ -299,10 +299,6 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
             "solver_results": fit.solver_results,
             "end_shift_px": moved,
             "support_fraction": st.support_fraction,
-            # Segments seen only by the gray matched filter (`_matched`).
-            "matched_segments": (
-                [] if st.matched_segments is None else np.flatnonzero(st.matched_segments).tolist()
-            ),
             "wire_residual_rms_px": st.residual_rms_px,
             "wire_detected_rms_px": st.detected_rms_px,
             "wire_excess_scatter_px": st.excess_scatter_px,

@@ -23,11 +23,7 @@ Data flow (coarse to fine):
    Levenberg-Marquardt polish fits the curve to these wire points (with the
    click prior); the stations then give, per segment of the curve, whether
    it lies on a ridge, beside one, or over none (occlusion), and the
-   wire-localisation residuals used by the uncertainty code. A segment over
-   none is looked at again with a matched filter on the gray photo
-   (`_matched`, stations 1 px apart, the wire's own line-spread function):
-   a wire too faint for the ridge map there (a bright cloud behind it) is
-   seen by the filter, and the segment counts as on the wire.
+   wire-localisation residuals used by the uncertainty code.
 7. The conductor choice (`_conductor.choose`): the clicks decide between the
    curves that lie on a wire along their length; the winner must win
    clearly, and its own checks are in units of the wire's line-spread std
@@ -67,7 +63,6 @@ import numpy as np
 from . import _aot
 from . import _evidence as ev
 from . import _lineprofile as lp
-from . import _matched as mt
 from . import _result as R
 from ._camera import Camera
 from ._conductor import (
@@ -647,9 +642,6 @@ class StationReport:
     segments: np.ndarray  # SEG_ON / SEG_BESIDE / SEG_NONE per segment
     segment_offset_px: np.ndarray  # offset of each segment's ridge (NaN: none)
     lsf_std_px: float  # the wire's line-spread std in the photo: the thresholds' unit
-    # Segments ON only by the gray matched filter (`with_matched_segments`);
-    # None: not looked at.
-    matched_segments: np.ndarray | None = None
 
     @property
     def detected_rms_px(self) -> float:
@@ -837,29 +829,6 @@ def analyse_stations(
         segments=state,
         segment_offset_px=seg_off,
         lsf_std_px=float(width_px),
-    )
-
-
-MATCHED_SPACING_PX = 1.0  # the matched filter's stations: every pixel of arc
-
-
-def with_matched_segments(
-    gray: np.ndarray, st: StationReport, curve_px: np.ndarray
-) -> StationReport:
-    """`st` with the segments the station map calls empty but the gray
-    matched filter sees the wire in (`_matched`) turned ON, and the support
-    share raised to at least the share of ON segments (the station map's
-    own share is averaged over shifted partitions, `support_share`; the
-    filter's is counted on the one partition, so the larger of the two)."""
-    pts, normals, tf, _ = stations_along(curve_px, MATCHED_SPACING_PX, None)
-    z = mt.segment_z(gray, pts, normals, segment_of(tf), N_SEGMENTS, st.lsf_std_px)
-    seen = mt.matched_segments(z, st.segments == SEG_ON, st.segments == SEG_NONE, ON_TOL_WIDTHS)
-    if not seen.any():
-        return dataclasses.replace(st, matched_segments=seen)
-    segments = np.where(seen, SEG_ON, st.segments)
-    support = max(float(st.support_fraction), float(np.mean(segments == SEG_ON)))
-    return dataclasses.replace(
-        st, segments=segments, support_fraction=support, matched_segments=seen
     )
 
 
@@ -1825,14 +1794,10 @@ def _hypotheses(p: _Problem, fine: Maps, seed, k_s: float, e_s, reach: float) ->
         [pr for pr, on in zip(profiles, on_wire, strict=True) if on],
         by_polarity=best_support >= MIN_SUPPORT,
     )
-    # ... and, where the station map sees nothing, the gray matched filter
-    # (`with_matched_segments`): a faint wire seen in every other segment.
     hyps = [
         dataclasses.replace(
             h,
-            stations=with_matched_segments(
-                p.gray, analyse_stations(fine, h.curve_px, width_px=lsf, loc=p.loc), h.curve_px
-            ),
+            stations=analyse_stations(fine, h.curve_px, width_px=lsf, loc=p.loc),
             profile_asymmetry=pr.asymmetry,
         )
         for h, pr in zip(hyps, profiles, strict=True)

@@ -174,13 +174,6 @@ def scene(name: str) -> tuple[np.ndarray, dict]:
         img = draw([c + o * n for o in np.arange(-4.0, 4.01, 0.25)], contrast=8.0)
         scale = 10.0 if name == "band" else 1.0
         return img, record(ranges_m=(scale * RANGES).tolist())
-    if name == "faint_middle":
-        # The wire 48 x fainter over the middle half of the span (a bright
-        # cloud behind it): the station map sees it along ~55 % of the curve
-        # only; the gray matched filter (`_matched`) sees the rest.
-        t = np.linspace(0, 1, len(c))
-        strong = (t < 0.25) | (t > 0.75)
-        return draw([c, c], visible=[strong, ~strong], contrast=[60.0, 1.25]), record()
     if name == "short":
         return draw([c]), record(ends_px=[[500.0, 300.0], [580.0, 302.0]])
     raise KeyError(name)
@@ -255,25 +248,6 @@ def test_a_thick_cable_close_by_is_not_a_band():
     assert band.diagnostics["line_width_m"] == pytest.approx(
         10 * m.diagnostics["line_width_m"], rel=0.05
     )
-
-
-def test_a_wire_faint_in_the_middle_is_measured_with_the_matched_filter(monkeypatch):
-    from sagjax import _matched as mt
-
-    img, rec = scene("faint_middle")
-    m = measure(img, rec=rec, uncertainty="linear")
-    assert m.status == R.OK, m.message
-    assert len(m.diagnostics["matched_segments"]) >= 4
-    # The wire points come from the strong quarters only: a wider interval
-    # than the clean wire's, and the truth inside it.
-    true_sag = RATIO * m.diagnostics["span_m"]
-    lo, hi = m.interval_95_m
-    assert lo < true_sag < hi and abs(m.sag_m / true_sag - 1.0) < 0.02
-    # Without the filter the station map alone sees too little of the wire.
-    monkeypatch.setattr(mt, "MATCHED_Z_MIN", np.inf)
-    m_off = measure(img, rec=rec)
-    assert (m_off.status, m_off.diagnostics["choice_reason"]) == (R.WEAK_EVIDENCE, "partial")
-    assert m_off.diagnostics["matched_segments"] == []
 
 
 def test_partial_evidence_says_where_the_wire_is_missing():
