@@ -57,7 +57,6 @@ import json
 import sys
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -68,30 +67,11 @@ from _common import RESULTS  # noqa: E402
 import sagjax  # noqa: E402
 from sagjax import _conductor as C  # noqa: E402
 from sagjax import _refine as RF  # noqa: E402
-from sagjax.synth.support import supportability  # noqa: E402
+from sagjax.synth.support import _sample, supportability  # noqa: E402  (bilinear samples)
 
 Z_MIN = 4.0
 NEAR_STEPS = 8  # offsets -2w..2w in steps of w / 4
 NULL_CURVES = 40  # per side
-
-
-def _sample(gray: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    shape = pts.shape[:-1]
-    flat = pts.reshape(-1, 2).astype(np.float32)
-    n = len(flat)
-    cols = 4096
-    rows = -(-n // cols)
-    mx = np.zeros(rows * cols, np.float32)
-    my = np.zeros(rows * cols, np.float32)
-    mx[:n], my[:n] = flat[:, 0], flat[:, 1]
-    out = cv2.remap(
-        gray,
-        mx.reshape(rows, cols),
-        my.reshape(rows, cols),
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REPLICATE,
-    )
-    return out.ravel()[:n].reshape(shape)
 
 
 def segment_z(gray: np.ndarray, curve_px: np.ndarray, w_px: float) -> np.ndarray:
