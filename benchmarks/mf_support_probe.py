@@ -75,7 +75,11 @@ NULL_CURVES = 40  # per side
 
 
 def segment_z(gray: np.ndarray, curve_px: np.ndarray, w_px: float) -> np.ndarray:
-    """(16, 2 NEAR_STEPS + 1) matched-filter z per segment at offsets -2w..2w."""
+    """(16, 2 NEAR_STEPS + 1) matched-filter z per segment at offsets -2w..2w.
+
+    The stations span the whole arc, not `_refine.stations_along`'s 3-97 %:
+    the stored rows were made so, and the reverted estimator version (which
+    used `stations_along`) differed from this only there."""
     c = np.asarray(curve_px, float)
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=1))])
     ss = np.arange(0.0, s[-1], 1.0)
