@@ -12,7 +12,12 @@ sag lies outside its own linear 95 % interval. It tabulates both by
   supportability criterion of `synth.supportability` calls a neighbour within
   1.5 FWHM unresolvable);
 - the nearest other conductor in stated click sigmas (can the clicks tell
-  the two apart at all?).
+  the two apart at all?);
+- the mechanism, where the checkpoint stores the hypotheses the choice saw
+  (session 25 on): no hypothesis within 1 px of the truth and a neighbour
+  within 1.5 FWHM (merged at the blur scale), no such hypothesis though the
+  truth is resolvable, or one there that lost (passing its own checks, or
+  failing them).
 
 Each checkpoint was measured with the code of its session (its `.md` says
 which), so the pool mixes code versions where they differ; the statuses of
@@ -65,9 +70,38 @@ def ok_rows(paths: list[Path]) -> list[dict]:
                     "support": r["diagnostics"].get("support_fraction") or 0.0,
                     "near_fwhm": near_px / fwhm if np.isfinite(fwhm) else np.inf,
                     "near_click_sigmas": near_px / r["stated"]["click_sigma_px"],
+                    "mechanism": mechanism(r, near_px / fwhm if np.isfinite(fwhm) else np.inf),
                 }
             )
     return out
+
+
+# Mechanisms of an answer on a wrong curve, from the hypotheses the choice
+# saw (stored since session 25) and the truth.
+MECHANISMS = (
+    "merged: neighbour < 1.5 FWHM, no hypothesis on the truth",
+    "no hypothesis on the truth, neighbour >= 1.5 FWHM",
+    "a hypothesis on the truth passed its checks and lost",
+    "a hypothesis on the truth failed its checks",
+    "no hypothesis rows",
+)
+MERGED_FWHM = 1.5  # the supportability criterion's unresolvable neighbour (`synth.support`)
+
+
+def mechanism(r: dict, near_fwhm: float) -> str:
+    """Which of MECHANISMS put an ok answer on a wrong curve ("" for a right
+    one): was any hypothesis within WRONG_RMS_PX of the truth, and if none,
+    was the truth's nearest other conductor (median distance) within
+    MERGED_FWHM blur FWHM."""
+    if r["curve_rms_px"] <= WRONG_RMS_PX:
+        return ""
+    hyps = [h for h in r.get("hypotheses") or [] if "rms_to_truth_px" in h]
+    if not hyps:
+        return MECHANISMS[4]
+    best = min(hyps, key=lambda h: h["rms_to_truth_px"])
+    if best["rms_to_truth_px"] <= WRONG_RMS_PX:
+        return MECHANISMS[2] if best["own_reason"] in ("", "end_slid") else MECHANISMS[3]
+    return MECHANISMS[0] if near_fwhm < MERGED_FWHM else MECHANISMS[1]
 
 
 def table(rows: list[dict], key: str, edges) -> list[dict]:
@@ -124,6 +158,16 @@ def main(argv=None) -> int:
         "near_fwhm": table(rows, "near_fwhm", FWHM_BINS),
         "near_click_sigmas": table(rows, "near_click_sigmas", CLICK_BINS),
     }
+    mech = {m: [r for r in rows if r["mechanism"] == m] for m in MECHANISMS}
+    by["mechanism"] = [
+        {
+            "mechanism": m,
+            "wrong": len(v),
+            "outside": sum(r["outside"] for r in v),
+            "trials": [f"{r['checkpoint']}:{r['index']}" for r in v],
+        }
+        for m, v in mech.items()
+    ]
     worst = sorted((r for r in rows if r["wrong"]), key=lambda r: -abs(r["sag_error_pct"]))[:10]
     n_wrong = sum(r["wrong"] for r in rows)
     md = (
@@ -142,6 +186,14 @@ def main(argv=None) -> int:
             "By the nearest other conductor, in stated click sigmas",
             "click sigmas",
             by["near_click_sigmas"],
+        )
+        + "\n**Why the curve is wrong** (checkpoints with hypothesis rows: any "
+        f"hypothesis within {WRONG_RMS_PX:g} px RMS of the truth?)\n\n"
+        "| mechanism | on a wrong curve | outside their interval |\n|---|---|---|\n"
+        + "".join(
+            f"| {b['mechanism']} | {b['wrong']} | {b['outside']} |\n"
+            for b in by["mechanism"]
+            if b["wrong"]
         )
         + "\n**Largest sag errors on a wrong curve**\n\n| checkpoint | trial | sag error | support "
         "| neighbour (FWHM) | outside |\n|---|---|---|---|---|---|\n"

@@ -44,6 +44,15 @@ Rules (each stated with where its threshold was chosen):
   #67: a faint true wire lost to a clean neighbour on its noisier points.
   No new threshold. Needs the session-25 hypothesis rows.
 
+- `click_margin_3` (variant CM): the clicks' margin `CLICK_MARGIN` raised
+  from 2 to 3 in the choice between hypotheses and in rule 4's unresolved
+  neighbours. Not fitted (`CLICK_MARGIN_CM`): a margin m lets honest click
+  noise exclude the true wire with probability up to exp(-m). The trigger
+  was session 27's anatomy of the noisy wrong answers of seeds 32-34: in 3 of
+  28 (s32 #204, s33 #4, s34 #188) a hypothesis on the true wire passed its
+  own checks and the noisy clicks excluded it by 2.05-2.4. Needs the
+  session-25 hypothesis rows.
+
 Run: `python benchmarks/rejudge.py FILE [FILE ...] [--rules main,scatter_w,fainter_any]`.
 Prints Markdown; writes nothing.
 """
@@ -153,11 +162,54 @@ def refuse_noise_scatter(row: dict) -> bool | None:
     return False
 
 
+# Variant CM: the log-odds the clicks must reach to exclude a wire-like
+# competitor. Not fitted: with one across-wire component per end, the true
+# wire's click chi-square is chi2(2) under honest click noise, so a margin m
+# lets the clicks exclude the true wire with probability up to exp(-m) when
+# a competitor lies where the noisy clicks point: 13.5 % at main's 2.0, 5 %
+# at 3.0.
+CLICK_MARGIN_CM = 3.0
+
+
+def refuse_click_margin(row: dict, margin: float = CLICK_MARGIN_CM) -> bool | None:
+    """Variant CM: `_conductor.choose` and rule 4's unresolved neighbours with
+    the clicks' margin raised to `margin`, applied to an ok answer: a
+    wire-like competitor that the clicks do not exclude by `margin`, nor its
+    looser wire points by CLICK_MARGIN where the winner passes its checks
+    ("rival"), a partly seen curve with a wire of its
+    own within `margin` ("fainter_rival", `doubts_winner`), or a close
+    neighbour of rule 4 within it (noisy checkpoints store their log-odds)
+    refuses it. Exact for these three; not judged: where a larger margin
+    would let a passing curve lead over a failing one that fits the clicks
+    better (rule 2), which only touches answers main refused."""
+    stored = _stored_hypotheses(row)
+    if stored is None:
+        return None
+    win, others = stored
+    wire_like = win["own_reason"] in C.WIRE_LIKE
+    for h in others:
+        lo = _click_log_odds(h, win)
+        if h["own_reason"] in C.COMPETING:
+            # Only the clicks' margin is raised: the looser wire points'
+            # exclusion (`scatter_log_odds`) keeps CLICK_MARGIN.
+            scatter_excludes = wire_like and _scatter_lo(h, win) >= C.CLICK_MARGIN
+            if lo < margin and not scatter_excludes:
+                return True
+        elif (
+            C.FAINTER_SUPPORT <= h["support_fraction"] < C.MIN_SUPPORT
+            and lo < margin
+            and h.get("shows_own_wire")
+        ):
+            return True
+    return any(lo < margin for lo in row.get("close_rival_log_odds") or [])
+
+
 RULES = {
     "main": lambda row: False,
     "scatter_w": refuse_scatter_w,
     "fainter_any": refuse_fainter_any,
     "noise_scatter": refuse_noise_scatter,
+    "click_margin_3": refuse_click_margin,
 }
 
 
