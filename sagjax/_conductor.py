@@ -41,7 +41,8 @@ clicked ends can. The rule, in order:
    plus `BESIDE_SIGNIFICANCE` of its own location stds: a faint segment's
    noise, not a ridge beside, `beside_within_noise`), scatter of
    the wire points that stand above the background's own peaks below
-   `MAX_SCATTER_WIDTHS`,
+   `MAX_SCATTER_WIDTHS` (or, if not, their scatter beyond their own station
+   noise below it: a faint wire's noise is not a misfit),
    and no end that had to slide more than
    `MAX_END_SLIDE_SIGMAS` click sigmas, nor both ends together beyond
    `MAX_END_CHI2` (a slide that far is onto another conductor or off the
@@ -142,12 +143,17 @@ CLICK_MARGIN = 2.0
 # least MERGE_OFF_WIDTHS = 0.75 from both wires: benchmarks/results/
 # experiments/wire_checks_session13.md).
 MAX_SCATTER_WIDTHS = 0.6
-# Not the check: the scatter beyond the points' own noise
-# (`StationReport.excess_scatter_px`, a diagnostic). Chosen on family 1 seed 0
-# it gained 7 right answers of 120 and no wrong one, but on fresh seed 7 it let
-# through two blends with a neighbour ~2 px away (-0.5 % and -1.2 % sag): a
-# curve between two merged wires has points that switch between them from one
-# station to the next, which reads as noise.
+# The same bound applies to the scatter beyond the points' own noise
+# (`StationReport.excess_scatter_px`): both must exceed it (variant SX,
+# session 27). Alone, in place of the scatter, it gained 7 right answers of
+# 120 and no wrong one on family 1 seed 0 (session 13), but on fresh seed 7 it
+# let through two blends with a neighbour ~2 px away (-0.5 % and -1.2 % sag):
+# a curve between two merged wires has points that switch between them from
+# one station to the next, which reads as noise. Of the 42 answers the
+# scatter check refused on the stored families seeds 50-59, 61 and 62
+# (estimator of d2d1ac5), 38 were on the right curve, 15 of them with an
+# excess under 0.2 stds (a faint wire's station noise), and 3 of the 4 wrong
+# ones had 0.5 stds or more.
 # Beside segments a winner may have in all: one is clutter where the wire is
 # hidden. Two are too many even when isolated (not one run): in eight
 # committed 120-scene sets (benchmarks/results/families_*: family 1 seeds 0,
@@ -443,9 +449,15 @@ def own_checks(h: Hypothesis) -> tuple[str, str, dict]:
     # No point above the background's own peaks (none expected: 10 % of
     # noise peaks pass): then all the wire points, as before, not none.
     scatter = st.detected_rms_px if np.isfinite(st.detected_rms_px) else st.residual_rms_px
-    if np.isfinite(scatter) and scatter > MAX_SCATTER_WIDTHS * w:
+    # ... and beyond the points' own station noise: the localisation noise of
+    # a faint wire is carried by the budget, not a misfit (NaN excess, too
+    # few points to tell: the scatter alone decides, as before).
+    excess = st.excess_scatter_px
+    misfit = not np.isfinite(excess) or excess > MAX_SCATTER_WIDTHS * w
+    if np.isfinite(scatter) and scatter > MAX_SCATTER_WIDTHS * w and misfit:
         detail["scatter_limit_px"] = MAX_SCATTER_WIDTHS * w
         detail["scatter_px"] = float(scatter)
+        detail["excess_scatter_px"] = float(excess)
         return R.AMBIGUOUS, "scatter", detail
     pinned = h.end_shift_sigmas if h.end_bound_sigmas is None else h.end_bound_sigmas
     slid = np.flatnonzero(pinned > MAX_END_SLIDE_SIGMAS)

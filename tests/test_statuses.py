@@ -157,8 +157,10 @@ def scene(name: str) -> tuple[np.ndarray, dict]:
         # Two conductors 3 line-spread widths apart (LSF 1 px) with the clicks
         # between them: the ridge map shows one ridge, and the curve through
         # the clicks runs on its centre, between the wires (a blend). The
-        # wire-point localisation resolves the two, so the scatter check
-        # refuses it first (`EARLIER_CHECKS`).
+        # wire-point localisation resolves the two, and its points switch
+        # between them from one station to the next: scatter, but no more
+        # than noise would give, so the scatter check lets it pass and the
+        # merge test of rule 4 refuses it.
         n = normals(c)
         return draw([c - 1.5 * n, c + 1.5 * n]), record()
     if name == "striped":
@@ -207,9 +209,9 @@ CASES = [
 
 
 # Checks that run before the one under test and also catch its scene: switched
-# off so that the test sees that one check alone. Two wires 3 widths apart are
-# resolved by the wire-point localisation, so their points also scatter.
-EARLIER_CHECKS = {"merged": [("MAX_SCATTER_WIDTHS", 99.0)]}
+# off so that the test sees that one check alone (none at present: the
+# scatter check no longer catches "merged", whose points scatter like noise).
+EARLIER_CHECKS: dict[str, list] = {}
 
 
 def _isolate(name, monkeypatch):
@@ -217,10 +219,17 @@ def _isolate(name, monkeypatch):
         monkeypatch.setattr(C, attr, value)
 
 
-def test_merged_blend_is_refused_by_scatter_first():
+def test_merged_blend_scatters_like_noise_and_is_refused_as_merged():
+    """The blend's wire points scatter beyond the scatter bound, but not
+    beyond their own station noise (they switch between the two wires from
+    one station to the next), so rule 3 passes it; the two-line test then
+    refuses it, and the scatter check would have, counting raw scatter."""
     img, rec = scene("merged")
     m = measure(img, rec=rec)
-    assert (m.status, m.diagnostics["choice_reason"]) == (R.AMBIGUOUS, "scatter"), m.message
+    assert (m.status, m.diagnostics["choice_reason"]) == (R.AMBIGUOUS, "merged_neighbour")
+    w = m.diagnostics["lsf_std_px"]
+    assert m.diagnostics["wire_detected_rms_px"] > C.MAX_SCATTER_WIDTHS * w
+    assert m.diagnostics["wire_excess_scatter_px"] <= C.MAX_SCATTER_WIDTHS * w
 
 
 @pytest.mark.parametrize("name,status,reason,off", CASES, ids=[c[0] for c in CASES])
@@ -374,6 +383,7 @@ class _Stations:
         segments=None,
         points_px=None,
         offsets_px=None,
+        excess=None,
     ):
         self.support_fraction = support
         # Wire points (`shows_own_wire`): none unless given.
@@ -382,6 +392,8 @@ class _Stations:
         self.detected = np.isfinite(self.offsets_px)
         self.residual_rms_px = rms
         self.detected_rms_px = rms if detected_rms is None else detected_rms
+        # Scatter beyond the points' own noise: all of it unless given.
+        self.excess_scatter_px = self.detected_rms_px if excess is None else excess
         self.lsf_std_px = 1.0
         self.segments = np.array(
             segments
@@ -512,6 +524,20 @@ def test_scatter_check_reads_only_the_points_above_the_background():
     # No point above the background: all the points are read, not none.
     unseen = _hyp(1.0, [0.1, 0.1], rms=0.8, detected_rms=float("nan"))
     assert C.own_checks(unseen)[:2] == (R.AMBIGUOUS, "scatter")
+
+
+def test_scatter_check_refuses_misfit_not_station_noise():
+    """Points that scatter 0.8 line-spread widths about the curve (limit 0.6)
+    but only 0.2 beyond their own station-to-station noise are a faint wire
+    located noisily, which the budget carries: ok. The same scatter as
+    misfit, smooth along the curve (excess 0.8), is refused; with too few
+    points to tell (NaN excess), the scatter alone decides."""
+    noisy = _hyp(1.0, [0.1, 0.1], rms=0.8, detected_rms=0.8, excess=0.2)
+    assert C.own_checks(noisy)[:2] == (R.OK, "")
+    misfit = _hyp(1.0, [0.1, 0.1], rms=0.8, detected_rms=0.8, excess=0.8)
+    assert C.own_checks(misfit)[:2] == (R.AMBIGUOUS, "scatter")
+    few = _hyp(1.0, [0.1, 0.1], rms=0.8, detected_rms=0.8, excess=float("nan"))
+    assert C.own_checks(few)[:2] == (R.AMBIGUOUS, "scatter")
 
 
 def test_an_end_sliding_along_its_wire_does_not_make_a_neighbour_win():
