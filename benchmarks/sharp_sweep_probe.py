@@ -21,7 +21,7 @@ measures with the exact clicks.
 Session 27 (results/experiments/wrong_anatomy_session27.md): on f2 seed 34
 #159 the sharp sweep has a maximum 0.6 px from the truth that the 1.2 px
 sweep lacks, but refining it on the 1.2 px map pulls it 2.4 px away, and
-main is ok on the neighbour even with the exact clicks. On 11 other noisy
+main is ok on the neighbour even with the exact clicks. On 12 other noisy
 wrong answers of seeds 32-34 the sharp sweep has a maximum within 1 px of
 the truth that the 1.2 px sweep lacks in 2 (s33 #191, s34 #336); in 4 more
 the 1.2 px sweep has one itself (s32 #133, #195, s33 #157, s34 #343, 0.7-1.0
