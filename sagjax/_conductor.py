@@ -41,8 +41,8 @@ clicked ends can. The rule, in order:
    plus `BESIDE_SIGNIFICANCE` of its own location stds: a faint segment's
    noise, not a ridge beside, `beside_within_noise`), scatter of
    the wire points that stand above the background's own peaks below
-   `MAX_SCATTER_WIDTHS` (or, if not, their scatter beyond their own station
-   noise below it: a faint wire's noise is not a misfit),
+   `MAX_SCATTER_WIDTHS`, or their scatter beyond their own station noise
+   below it (a faint wire's noise is not a misfit),
    and no end that had to slide more than
    `MAX_END_SLIDE_SIGMAS` click sigmas, nor both ends together beyond
    `MAX_END_CHI2` (a slide that far is onto another conductor or off the

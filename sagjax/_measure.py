@@ -435,10 +435,11 @@ def _choice_message(fit, rec, model) -> str:
             f"Check {_what_to_check(runs)}."
         )
     if ch.reason == "scatter":
+        excess = d.get("excess_scatter_px", float("nan"))
+        beyond = f", {excess:.2f} px beyond their own noise" if np.isfinite(excess) else ""
         return (
-            f"the wire points scatter by {d.get('scatter_px', float('nan')):.2f} px about the fitted curve, "
-            f"{d.get('excess_scatter_px', float('nan')):.2f} px beyond their own noise "
-            f"(> {d.get('scatter_limit_px', float('nan')):.2f} px, {C.MAX_SCATTER_WIDTHS} of the "
+            f"the wire points scatter by {d.get('scatter_px', float('nan')):.2f} px about the fitted curve"
+            f"{beyond} (> {d.get('scatter_limit_px', float('nan')):.2f} px, {C.MAX_SCATTER_WIDTHS} of the "
             f"wire's line-spread std {st.lsf_std_px:.2f} px): a conductor running close beside this one, "
             "or a curve that does not follow the wire. Check the overlay picture; a closer or more "
             "frontal photo helps."
