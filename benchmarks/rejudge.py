@@ -178,8 +178,9 @@ def refuse_click_margin(row: dict, margin: float = CLICK_MARGIN_CM) -> bool | No
     looser wire points by CLICK_MARGIN where the winner passes its checks
     ("rival"), a partly seen curve with a wire of its
     own within `margin` ("fainter_rival", `doubts_winner`), or a close
-    neighbour of rule 4 within it (noisy checkpoints store their log-odds)
-    refuses it. Exact for these three; not judged: where a larger margin
+    neighbour of rule 4 within it (noisy checkpoints store their log-odds;
+    families runs do not, so there this part is not judged) refuses it.
+    Exact for these three; not judged: where a larger margin
     would let a passing curve lead over a failing one that fits the clicks
     better (rule 2), which only touches answers main refused."""
     stored = _stored_hypotheses(row)
