@@ -208,17 +208,6 @@ CASES = [
 ]
 
 
-# Checks that run before the one under test and also catch its scene: switched
-# off so that the test sees that one check alone (none at present: the
-# scatter check no longer catches "merged", whose points scatter like noise).
-EARLIER_CHECKS: dict[str, list] = {}
-
-
-def _isolate(name, monkeypatch):
-    for attr, value in EARLIER_CHECKS.get(name, []):
-        monkeypatch.setattr(C, attr, value)
-
-
 def test_merged_blend_scatters_like_noise_and_is_refused_as_merged():
     """The blend's wire points scatter beyond the scatter bound, but not
     beyond their own station noise (they switch between the two wires from
@@ -234,7 +223,6 @@ def test_merged_blend_scatters_like_noise_and_is_refused_as_merged():
 
 @pytest.mark.parametrize("name,status,reason,off", CASES, ids=[c[0] for c in CASES])
 def test_each_refusal_is_produced_and_needs_its_check(name, status, reason, off, monkeypatch):
-    _isolate(name, monkeypatch)
     img, rec = scene(name)
     m = measure(img, rec=rec)
     assert (m.status, m.diagnostics["choice_reason"]) == (status, reason), m.message
@@ -268,8 +256,7 @@ def test_partial_evidence_says_where_the_wire_is_missing():
     assert 330 <= xs[0] <= 500 and 830 <= xs[1] <= 1000, m.message
 
 
-def test_merged_neighbour_says_where_and_how_far_apart(monkeypatch):
-    _isolate("merged", monkeypatch)
+def test_merged_neighbour_says_where_and_how_far_apart():
     img, rec = scene("merged")
     m = measure(img, rec=rec)
     assert "merge with the fitted curve" in m.message and " px apart" in m.message, m.message
