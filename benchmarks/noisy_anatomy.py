@@ -36,6 +36,8 @@ from pathlib import Path
 import numpy as np
 from _common import RESULTS, write_results
 
+from sagjax import _conductor as C
+
 DEFAULT_SEEDS = (22, 23, 24, 25, 27, 28, 29, 30, 31)
 WRONG_RMS_PX = 1.0  # as benchmarks/families.py
 
@@ -60,6 +62,7 @@ def ok_rows(paths: list[Path]) -> list[dict]:
             lin = r["linear"]
             near_px = r["scene"]["nearest_conductor_px"]
             fwhm = r.get("lsf_fwhm_px") or np.nan
+            near_fwhm = near_px / fwhm if np.isfinite(fwhm) else np.inf
             out.append(
                 {
                     "checkpoint": path.name,
@@ -68,9 +71,9 @@ def ok_rows(paths: list[Path]) -> list[dict]:
                     "outside": abs(lin["sag_m"] - r["true_sag_m"]) > 2.0 * lin["std_m"],
                     "sag_error_pct": 100.0 * (lin["sag_m"] / r["true_sag_m"] - 1.0),
                     "support": r["diagnostics"].get("support_fraction") or 0.0,
-                    "near_fwhm": near_px / fwhm if np.isfinite(fwhm) else np.inf,
+                    "near_fwhm": near_fwhm,
                     "near_click_sigmas": near_px / r["stated"]["click_sigma_px"],
-                    "mechanism": mechanism(r, near_px / fwhm if np.isfinite(fwhm) else np.inf),
+                    "mechanism": mechanism(r, near_fwhm),
                 }
             )
     return out
@@ -100,7 +103,7 @@ def mechanism(r: dict, near_fwhm: float) -> str:
         return MECHANISMS[4]
     best = min(hyps, key=lambda h: h["rms_to_truth_px"])
     if best["rms_to_truth_px"] <= WRONG_RMS_PX:
-        return MECHANISMS[2] if best["own_reason"] in ("", "end_slid") else MECHANISMS[3]
+        return MECHANISMS[2] if best["own_reason"] in C.WIRE_LIKE else MECHANISMS[3]
     return MECHANISMS[0] if near_fwhm < MERGED_FWHM else MECHANISMS[1]
 
 
