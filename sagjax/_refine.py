@@ -1122,11 +1122,9 @@ def _reduce(gray: np.ndarray) -> tuple[np.ndarray, float]:
     return np.asarray(small, np.float32), float(f)
 
 
-def _rival_peak(grid_ratio, J, best, min_sep_ratio) -> tuple[int, float]:
-    """Index and share (J / J[best]) of the highest local maximum of J farther
-    than `min_sep_ratio` from the best; (-1, 0.0) if none."""
-    if J[best] <= 0:
-        return -1, 0.0
+def _grid_peaks(grid_ratio, J, best, min_sep_ratio) -> np.ndarray:
+    """Indices of the local maxima of J (the range's ends included) farther
+    than `min_sep_ratio` from the best, highest first."""
     interior = (J[1:-1] >= J[:-2]) & (J[1:-1] >= J[2:])
     peaks = np.flatnonzero(interior) + 1
     if J[0] > J[1]:
@@ -1134,9 +1132,18 @@ def _rival_peak(grid_ratio, J, best, min_sep_ratio) -> tuple[int, float]:
     if J[-1] > J[-2]:
         peaks = np.append(peaks, len(J) - 1)
     far = peaks[np.abs(grid_ratio[peaks] - grid_ratio[best]) > min_sep_ratio]
+    return far[np.argsort(-J[far], kind="stable")]
+
+
+def _rival_peak(grid_ratio, J, best, min_sep_ratio) -> tuple[int, float]:
+    """Index and share (J / J[best]) of the highest local maximum of J farther
+    than `min_sep_ratio` from the best; (-1, 0.0) if none."""
+    if J[best] <= 0:
+        return -1, 0.0
+    far = _grid_peaks(grid_ratio, J, best, min_sep_ratio)
     if len(far) == 0:
         return -1, 0.0
-    j = int(far[np.argmax(J[far])])
+    j = int(far[0])
     return j, float(J[j] / J[best])
 
 

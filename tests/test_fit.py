@@ -408,6 +408,19 @@ def test_a_curve_touching_a_strong_line_does_not_lead_the_oriented_grid():
     )
 
 
+def test_grid_peaks_are_the_local_maxima_away_from_the_best_highest_first():
+    r = np.linspace(0.0, 0.3, 31)
+    J = np.linspace(0.0, 0.05, 31)  # a rising floor: no plateaus
+    J[[3, 10, 11, 12, 20, 30]] += [0.5, 1.0, 0.9, 0.2, 0.7, 0.6]  # 11, 12: the best's flank
+    # min_sep 0.005 (less than a step): the flank is no local maximum, the
+    # range's end at 30 is one.
+    assert RF._grid_peaks(r, J, 10, 0.005).tolist() == [20, 30, 3]
+    j, share = RF._rival_peak(r, J, 10, 0.005)
+    assert j == 20 and share == pytest.approx(J[20] / J[10])
+    # Maxima within min_sep of the best are not its rivals.
+    assert RF._grid_peaks(r, J, 10, 0.09).tolist() == [20, 30]
+
+
 def _family2_measured(set_seed: int, i: int):
     """(scene, measurement) of family 2's scene i of set `set_seed`, rendered
     and measured as benchmarks/families.py does."""
