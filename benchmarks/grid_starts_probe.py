@@ -40,10 +40,7 @@ import jax
 import numpy as np
 
 import sagjax._refine as RF
-from sagjax import _aot
-from sagjax import _evidence as ev
 from sagjax._camera import camera_from_dict
-from sagjax._geometry import k_from_sag_ratio
 from sagjax._measure import prepare
 
 
@@ -60,12 +57,12 @@ def inputs(kind: str, family: int, seed: int, i: int):
 
 
 def grids(rec: dict, gray: np.ndarray):
-    """(ratios, isotropic J, oriented J, curve of ratio index j)."""
+    """(ratios, isotropic J, oriented J, curve of ratio index j, the rival
+    separation in ratio), from the estimator's own coarse stage."""
     rec, g, cam = prepare(dict(rec, image="probe.jpg"), image=gray)
-    camera = camera_from_dict(cam)
     p = RF._problem(
         g,
-        camera,
+        camera_from_dict(cam),
         rec.ends_px,
         rec.ranges_m,
         "catenary",
@@ -73,22 +70,17 @@ def grids(rec: dict, gray: np.ndarray):
         rec.roll_deg,
         rec.pitch_deg,
     )
-    H, W = g.shape
-    small, f = RF._reduce(g)
-    coarse = RF.dense_maps(ev.ridge_response(small, RF.COARSE_SIGMA_PX), f)
-    oriented = RF.oriented_maps(small, f, RF.COARSE_SIGMA_PX, float(coarse.sat))
-    n_coarse = RF.n_samples_for(int(W / f), int(H / f), RF.COARSE_SPACING_PX)
-    ratios = RF.GRID_RATIO
-    k_grid = _aot.to_device(k_from_sag_ratio("catenary", ratios, p.q))
-    samples = RF.curve_samples(n_coarse)
-    J = np.asarray(RF.grid_fitness("catenary", camera, p.span, coarse, k_grid, samples))
-    J_or = np.asarray(
-        RF.oriented_grid_fitness("catenary", camera, p.span, oriented, k_grid, samples)
-    )
-    k_np = np.asarray(k_grid)
+    seed = RF._coarse_seed(p, None)
+    c = RF._coarse_evidence(p)
+    J_or = RF._oriented_grid(p, c, seed.grid_k)
     clicked = np.asarray(p.span.ends_px)
-    min_sep = 3.0 * f / max(p.chord_px, 1.0)
-    return ratios, J, J_or, (lambda j: p.curve(k_np[j], clicked)), min_sep
+    return (
+        seed.grid_ratio,
+        seed.grid_fitness,
+        J_or,
+        (lambda j: p.curve(seed.grid_k[j], clicked)),
+        RF._rival_sep_ratio(p, c.f),
+    )
 
 
 def maxima(ratios, J, min_sep) -> list[int]:

@@ -1266,25 +1266,61 @@ def _coarse_apart(a: np.ndarray, b: np.ndarray, f: float) -> bool:
     return bool(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))) > 2.0 * f)
 
 
+class _Coarse(NamedTuple):
+    """The reduced photo and what the coarse stages sample on it."""
+
+    small: np.ndarray  # the reduced photo (`_reduce`)
+    f: float  # full px per reduced px
+    maps: Maps  # its isotropic ridge map
+    n: int  # samples along a curve on it
+
+
+def _coarse_evidence(p: _Problem) -> _Coarse:
+    """Steps 1-2's reduced photo and ridge map (`_Coarse`)."""
+    H, W = p.gray.shape
+    small, f = _reduce(p.gray)
+    maps = dense_maps(ev.ridge_response(small, COARSE_SIGMA_PX), f)
+    return _Coarse(small, f, maps, n_samples_for(int(W / f), int(H / f), COARSE_SPACING_PX))
+
+
+def _rival_sep_ratio(p: _Problem, f: float) -> float:
+    """Grid maxima within this sag/span ratio of the best (~3 reduced px at
+    mid-span) are the best's own peak, not a rival."""
+    return 3.0 * f / max(p.chord_px, 1.0)
+
+
+def _oriented_grid(p: _Problem, c: _Coarse, grid_k: np.ndarray) -> np.ndarray:
+    """The oriented fitness (`OrientedMaps`) of the grid's curves through the
+    clicked ends, on the reduced photo `c`."""
+    oriented = oriented_maps(c.small, c.f, COARSE_SIGMA_PX, float(c.maps.sat))
+    return np.asarray(
+        oriented_grid_fitness(
+            p.model,
+            p.camera,
+            p.span,
+            oriented,
+            _aot.to_device(grid_k),
+            curve_samples(c.n),
+        )
+    )
+
+
 def _coarse_seed(p: _Problem, grid_ratio) -> _Seed:
     """Steps 1-3: reduced image, ridge map, grid over sag/span with the
     clicked ends, BFGS from the best (and from a strong distinct rival)."""
     t0 = time.perf_counter()
-    H, W = p.gray.shape
-    small, f = _reduce(p.gray)
-    coarse = dense_maps(ev.ridge_response(small, COARSE_SIGMA_PX), f)
+    c = _coarse_evidence(p)
+    coarse, f, n_coarse = c.maps, c.f, c.n
     t0 = p.lap("coarse_evidence", t0)
     ratios = GRID_RATIO if grid_ratio is None else np.asarray(grid_ratio)
     k_grid = k_from_sag_ratio(p.model, ratios, p.q)
-    n_coarse = n_samples_for(int(W / f), int(H / f), COARSE_SPACING_PX)
     J = np.asarray(
         grid_fitness(
             p.model, p.camera, p.span, coarse, _aot.to_device(k_grid), curve_samples(n_coarse)
         )
     )
     best = int(np.argmax(J))
-    # Rivals must differ by more than ~3 reduced pixels at mid-span.
-    rival_idx, rival = _rival_peak(ratios, J, best, 3.0 * f / max(p.chord_px, 1.0))
+    rival_idx, rival = _rival_peak(ratios, J, best, _rival_sep_ratio(p, f))
     t0 = p.lap("grid", t0)
     clicked = np.asarray(p.span.ends_px)
     out = p.bfgs(coarse, k_grid[best], clicked, n_coarse, COARSE_SIGMA_PX * f)
@@ -1326,23 +1362,11 @@ def _oriented_start(p: _Problem, seed: _Seed, hyps) -> _Seed | None:
     within 2 reduced px RMS of the seed, its rival or a first-pass
     hypothesis: a second pass from there would find the same curves."""
     t0 = time.perf_counter()
-    H, W = p.gray.shape
     # The reduced photo and its map again, not kept from `_coarse_seed`: only
     # refused scenes pay for them, rather than every fit holding them.
-    small, f = _reduce(p.gray)
-    coarse = dense_maps(ev.ridge_response(small, COARSE_SIGMA_PX), f)
-    oriented = oriented_maps(small, f, COARSE_SIGMA_PX, float(coarse.sat))
-    n_coarse = n_samples_for(int(W / f), int(H / f), COARSE_SPACING_PX)
-    J_or = np.asarray(
-        oriented_grid_fitness(
-            p.model,
-            p.camera,
-            p.span,
-            oriented,
-            _aot.to_device(seed.grid_k),
-            curve_samples(n_coarse),
-        )
-    )
+    c = _coarse_evidence(p)
+    coarse, f, n_coarse = c.maps, c.f, c.n
+    J_or = _oriented_grid(p, c, seed.grid_k)
     best = int(np.argmax(J_or))
     clicked = np.asarray(p.span.ends_px)
     ori = p.bfgs(coarse, seed.grid_k[best], clicked, n_coarse, COARSE_SIGMA_PX * f)
