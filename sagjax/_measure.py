@@ -271,7 +271,7 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
         status, msg = R.TOO_SHORT, short
     else:
         status, msg = choice.status, _choice_message(fit, rec, model)
-        if status == R.OK and fit.grid_best == len(fit.grid_ratio) - 1:
+        if status == R.OK and fit.at_grid_edge:
             status, msg = (
                 R.AT_GRID_EDGE,
                 "the best candidate is on the edge of the searched sag/span range; "
@@ -324,6 +324,10 @@ def _measure_refine(rec, gray, camera, model, grid_ratio) -> R.Measurement:
             # Where the first pass found no wire and a second one started
             # from the oriented grid's best: that pass's status and reason.
             "first_pass": choice.detail.get("first_pass"),
+            # Where the passes before still found no wire and the fallback
+            # (the grids' further maxima as starts) answered on a new curve:
+            # the earlier passes' final status and reason.
+            "grid_fallback": choice.detail.get("grid_fallback"),
             "clutter_rate": choice.detail.get("clutter_rate"),
             "line_width_m": choice.detail.get("line_width_m"),
             "own_segment_snr": choice.detail.get("own_segment_snr"),

@@ -36,6 +36,11 @@ Data flow (coarse to fine):
    Texture of every orientation (cloud, foliage) and a skyline a deep curve
    touches lead the isotropic mean off a faint wire; they do not lead this
    ranking. The answer then says so (`diagnostics["first_pass"]`).
+9. A fallback, only where the passes before still found no such curve: each
+   grid's (isotropic, oriented) next local maxima are more starts beside all
+   the earlier ones, and steps 4-7 run again. Its answer is taken only when
+   it is ok on a curve no earlier pass had; otherwise the earlier refusal
+   stands unchanged (`diagnostics["grid_fallback"]` says when it answered).
 
 The fitness is the arc-length-weighted mean of the bilinearly sampled ridge
 response along the projected curve, so curves of different image lengths
@@ -1072,6 +1077,9 @@ class RefineFit:
     grid_ratio: np.ndarray
     grid_fitness: np.ndarray
     grid_best: int
+    # The answer lies on the searched sag/span range's edge: the wire may sag
+    # more than the grid looked for (`_at_grid_edge`).
+    at_grid_edge: bool
     rival_share: float  # best rival local max of the coarse grid / best (0 if none)
     iterations: list[int]
     solver_results: list[str]
@@ -1258,6 +1266,9 @@ class _Seed:
     # (k, ends) of the oriented grid's best, refined: one more start in a
     # second pass (`_oriented_start`; None: first pass).
     oriented: tuple | None = None
+    # (k, ends) of both grids' further maxima, refined: more starts in the
+    # fallback pass (`_grid_starts`; empty before it).
+    grid_starts: tuple = ()
 
 
 def _coarse_apart(a: np.ndarray, b: np.ndarray, f: float) -> bool:
@@ -1378,6 +1389,73 @@ def _oriented_start(p: _Problem, seed: _Seed, hyps) -> _Seed | None:
     if all(_coarse_apart(co, p.curve(k, e, n_coarse), f) for k, e in known):
         return dataclasses.replace(seed, oriented=start, grid_fitness=J_or, grid_best=best)
     return None
+
+
+# The fallback pass's starts, per grid (isotropic, oriented): at most this
+# many kept, of at most this many of its next maxima tried. Each try costs a
+# BFGS on the reduced map, each kept start a band, a sweep and its hypotheses
+# at full resolution: counts that bound the cost, not thresholds on evidence
+# (where a lost wire was near the top of a grid at all, it was its 2nd-4th
+# maximum: family 2 seeds 61-62, noisy seed 34; benchmarks/grid_starts_probe.py).
+GRID_STARTS_KEPT = 2
+GRID_STARTS_TRIED = 6
+
+
+def _grid_starts(p: _Problem, seed: _Seed, known) -> _Seed | None:
+    """`seed` for the fallback pass: besides its own starts, each coarse
+    grid's next local maxima (isotropic, then oriented; highest first, down
+    to HYP_MIN_SHARE of the grid's best), each refined on the reduced photo's
+    isotropic map like the seed and kept where it lies more than 2 reduced px
+    RMS from every curve in `known` ((k, ends) pairs: the earlier passes'
+    starts and hypotheses) and from the starts kept before it. The isotropic
+    grid's rival slot holds only its second maximum, and that may be a
+    shoulder of the best's own peak, which BFGS merges back into it, while
+    the wire's maximum is the third (family 2 seed 62 #19 in the isotropic
+    grid, #84 in the oriented one: 0.99 of the best, the best a deep curve
+    through sky texture). None where no start is new."""
+    t0 = time.perf_counter()
+    c = _coarse_evidence(p)
+    clicked = np.asarray(p.span.ends_px)
+    known_curves = [p.curve(k, e, c.n) for k, e in known]
+    J_iso = np.asarray(
+        grid_fitness(
+            p.model, p.camera, p.span, c.maps, _aot.to_device(seed.grid_k), curve_samples(c.n)
+        )
+    )
+    min_sep = _rival_sep_ratio(p, c.f)
+    starts = []
+    for J in (J_iso, _oriented_grid(p, c, seed.grid_k)):
+        best = int(np.argmax(J))
+        peaks = _grid_peaks(seed.grid_ratio, J, best, min_sep)
+        peaks = peaks[J[peaks] >= HYP_MIN_SHARE * max(float(J[best]), 1e-12)]
+        kept = 0
+        for j in peaks[:GRID_STARTS_TRIED]:
+            out = p.bfgs(c.maps, seed.grid_k[j], clicked, c.n, COARSE_SIGMA_PX * c.f)
+            start = (float(out.k), np.asarray(out.ends_px))
+            curve = p.curve(*start, c.n)
+            if all(_coarse_apart(curve, kc, c.f) for kc in known_curves):
+                known_curves.append(curve)
+                starts.append(start)
+                kept += 1
+                if kept == GRID_STARTS_KEPT:
+                    break
+    p.lap("grid_starts", t0)
+    return dataclasses.replace(seed, grid_starts=tuple(starts)) if starts else None
+
+
+def _seed_starts(seed: _Seed) -> list[tuple]:
+    """Every (k, ends) start of `seed`: the seed, its rival, the oriented
+    start and the grid starts."""
+    out = [(seed.k, seed.ends_px)] + ([seed.rival] if seed.rival is not None else [])
+    out += [seed.oriented] if seed.oriented is not None else []
+    return out + list(seed.grid_starts)
+
+
+def _new_curve(win: Hypothesis, earlier: list[Hypothesis]) -> bool:
+    """`win` is none of the `earlier` hypotheses' curves (`distinct`'s
+    criterion: more than 0.5 line-spread widths RMS from each)."""
+    w = max(win.stations.lsf_std_px, 0.5)
+    return all(curves_apart_px(win.curve_px, h.curve_px) > 0.5 * w for h in earlier)
 
 
 def _fine_maps(p: _Problem, curves_px: list[np.ndarray], reach_px: float):
@@ -1682,20 +1760,44 @@ def fit_refine(
     # every other answer stays the first pass's (variants O and O2, which
     # changed every scene's hypothesis set, made new wrong answers elsewhere:
     # benchmarks/results/experiments/oriented_grid_session16.md).
+    earlier = list(hyps)
     second = _oriented_start(p, seed, hyps) if choice.reason in SECOND_PASS_REASONS else None
     if second is not None:
         first, seed = choice, second
         fine, tiles, hyps, choice, around = _judge(p, seed, reach)
+        earlier += hyps
         first_pass = {"status": first.status, "reason": first.reason}
         choice = dataclasses.replace(choice, detail=choice.detail | {"first_pass": first_pass})
+    # 9. Still no wire: each grid's further maxima are more starts, beside
+    # all the earlier ones (`_grid_starts`). Their pass answers only when it
+    # is ok on a curve no earlier pass had; else the refusal stands as it
+    # was. Joined to the second pass instead (variant GM, session 28), they
+    # rescued the same wires but changed 60 of 240 refusals' candidates and 4
+    # their kind, as each new hypothesis moves the checks' unit (the
+    # narrowest on-wire profile among them all): a fallback leaves a refusal
+    # as it was unless it can answer.
+    fallback = None
+    if choice.reason in SECOND_PASS_REASONS:
+        known = _seed_starts(seed) + [(h.k, h.ends_px) for h in earlier]
+        fallback = _grid_starts(p, seed, known)
+    if fallback is not None:
+        out = _judge(p, fallback, reach)
+        f_choice = out[3]
+        if f_choice.status == R.OK and _new_curve(out[2][f_choice.index], earlier):
+            previous = {"status": choice.status, "reason": choice.reason}
+            detail = f_choice.detail | {"grid_fallback": previous}
+            if "first_pass" in choice.detail:
+                detail["first_pass"] = choice.detail["first_pass"]
+            seed, (fine, tiles, hyps, _, around) = fallback, out
+            choice = dataclasses.replace(f_choice, detail=detail)
     return _refine_fit(p, seed, fine, tiles, hyps, choice, around)
 
 
 def _judge(p: _Problem, seed: _Seed, reach: float):
     """Steps 4-6 from `seed`: (fine maps, their TiledMap, hypotheses,
     choice, surroundings)."""
-    fine, station_tiles, k_s, e_s, ori = _fine_stage(p, seed, reach)  # 4
-    seed = dataclasses.replace(seed, oriented=ori)
+    fine, station_tiles, k_s, e_s, ori, grid_starts = _fine_stage(p, seed, reach)  # 4
+    seed = dataclasses.replace(seed, oriented=ori, grid_starts=grid_starts)
     hyps = _hypotheses(p, fine, seed, k_s, e_s, reach)  # 5
     t0 = time.perf_counter()
     choice = choose(hyps)
@@ -1746,13 +1848,15 @@ def _fine_stage(p: _Problem, seed, reach: float):
     """Step 4: full-resolution maps in a band around the seed curves, and the
     seed refined on the 2 px maps. The station map and the localisation map
     (`p.loc`) are built in a thread meanwhile. Returns (station maps, their
-    TiledMap, k, ends)."""
+    TiledMap, k, ends, and the oriented start and grid starts refined the
+    same way)."""
     H, W = p.gray.shape
     seed_curves = [p.curve(seed.k, seed.ends_px)]
     if seed.rival is not None:
         seed_curves.append(p.curve(*seed.rival))
     if seed.oriented is not None:
         seed_curves.append(p.curve(*seed.oriented))
+    seed_curves += [p.curve(k, e) for k, e in seed.grid_starts]
     t0 = time.perf_counter()
     band_map = _fine_maps(p, seed_curves, reach)
     n_fine = n_samples_for(W, H, FINE_SPACING_PX)
@@ -1760,15 +1864,20 @@ def _fine_stage(p: _Problem, seed, reach: float):
         station_job = pool.submit(band_map, STATION_SIGMA_PX)
         loc_job = pool.submit(band_map, STATION_SIGMA_PX, 0.0)
         k_s, e_s = seed.k, seed.ends_px
-        ori = seed.oriented
+        ori, grid_starts = seed.oriented, seed.grid_starts
         for s_px in FINE_SIGMAS_PX:
             tm, p.timings[f"fine_evidence_{s_px:g}px"] = band_map(s_px)
             t0 = time.perf_counter()
-            out = p.bfgs(tiled_maps(tm), k_s, e_s, n_fine, s_px)
-            k_s, e_s = float(out.k), np.asarray(out.ends_px)
-            if ori is not None:  # the oriented start, refined the same way
-                o = p.bfgs(tiled_maps(tm), ori[0], ori[1], n_fine, s_px)
-                ori = (float(o.k), np.asarray(o.ends_px))
+            maps = tiled_maps(tm)
+
+            def refined(k, e, maps=maps, s_px=s_px):
+                out = p.bfgs(maps, k, e, n_fine, s_px)
+                return float(out.k), np.asarray(out.ends_px)
+
+            k_s, e_s = refined(k_s, e_s)
+            # The oriented start and the grid starts, refined the same way.
+            ori = None if ori is None else refined(*ori)
+            grid_starts = tuple(refined(k, e) for k, e in grid_starts)
             t0 = p.lap(f"fine_refine_{s_px:g}px", t0)
         tm, spent = station_job.result()
         tm_loc, spent_loc = loc_job.result()
@@ -1776,7 +1885,7 @@ def _fine_stage(p: _Problem, seed, reach: float):
     p.timings[f"localisation_map_{STATION_SIGMA_PX:g}px (thread)"] = spent_loc
     p.lap(f"fine_evidence_{STATION_SIGMA_PX:g}px (waited)", t0)
     p.timings[f"fine_evidence_{STATION_SIGMA_PX:g}px (thread)"] = spent
-    return tiled_maps(tm), tm, k_s, e_s, ori
+    return tiled_maps(tm), tm, k_s, e_s, ori, grid_starts
 
 
 def _hypotheses(p: _Problem, fine: Maps, seed, k_s: float, e_s, reach: float) -> list[Hypothesis]:
@@ -1795,6 +1904,7 @@ def _hypotheses(p: _Problem, fine: Maps, seed, k_s: float, e_s, reach: float) ->
     centres = [(k_s, e_s, "seed")]
     if seed.oriented is not None:
         centres.append((*seed.oriented, "oriented"))
+    centres += [(k, e, "grid") for k, e in seed.grid_starts]
     for k_c, e_c, source in centres:
         if all(curves_apart_px(p.curve(k_c, e_c), h.curve_px) >= 0.5 for h in hyps):
             hyps.append(_hypothesis(p, fine, k_c, e_c, source))
@@ -1873,6 +1983,7 @@ def _refine_fit(p: _Problem, seed, fine: Maps, station_tiles, hyps, choice, arou
         grid_ratio=seed.grid_ratio,
         grid_fitness=seed.grid_fitness,
         grid_best=seed.grid_best,
+        at_grid_edge=_at_grid_edge(seed, win.k),
         rival_share=seed.rival_share,
         iterations=p.iterations,
         solver_results=p.codes,
@@ -1886,6 +1997,16 @@ def _refine_fit(p: _Problem, seed, fine: Maps, station_tiles, hyps, choice, arou
         choice=choice,
         surroundings=around,
     )
+
+
+def _at_grid_edge(seed: _Seed, k: float) -> bool:
+    """Whether the answer lies on the searched sag/span range's edge: the
+    seeding grid's best on its last step, or, for an answer from the
+    fallback's grid starts (which need not come from the grid's best), its
+    own k at or beyond the grid's second-last step (k grows with the sag)."""
+    if seed.grid_starts:
+        return len(seed.grid_k) > 1 and float(k) >= float(seed.grid_k[-2])
+    return seed.grid_best == len(seed.grid_ratio) - 1
 
 
 def _result_name(code) -> str:

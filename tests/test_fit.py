@@ -1,5 +1,7 @@
 """Estimators on rendered scenes: recovery, refinement properties, jit, x64 scoping."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -454,3 +456,39 @@ def test_a_second_pass_from_the_oriented_grid_finds_the_wire_the_first_pass_miss
     assert m.status == "ok", m.message
     assert curve_rms_px(m.curve_px, scene.truth["centreline_px"]) < 0.5
     assert abs(m.sag_m / scene.truth["sag_m"] - 1) < 5e-3
+
+
+def test_the_fallback_starts_from_a_grid_maximum_below_the_rival():
+    # 2 MP, clear sky above a vertical configuration: both grids' best is a
+    # deep curve ~300 px off the wire, and the isotropic grid's rival slot
+    # holds a shoulder of that peak. The wire is the oriented grid's third
+    # maximum (0.99 of its best): without the grids' further maxima as
+    # starts (`_refine._grid_starts`) no hypothesis comes near it and the
+    # answer is no_evidence (session 28, benchmarks/grid_starts_probe.py).
+    scene, m = _family2_measured(62, 84)
+    assert m.diagnostics["grid_fallback"] == {"status": "no_evidence", "reason": "no_wire"}
+    assert m.status == "ok", m.message
+    assert curve_rms_px(m.curve_px, scene.truth["centreline_px"]) < 0.5
+    assert abs(m.sag_m / scene.truth["sag_m"] - 1) < 5e-3
+
+
+def test_a_fallback_answer_is_at_the_grid_edge_by_its_own_k():
+    k = np.linspace(0.0, 2.0, 21)
+    r = np.linspace(0.0, 0.3, 21)
+    seed = RF._Seed(
+        k=0.5,
+        ends_px=np.zeros((2, 2)),
+        fitness_seed_coarse=1.0,
+        grid_ratio=r,
+        grid_k=k,
+        grid_fitness=np.zeros(21),
+        grid_best=20,  # the grid's best on the range's edge ...
+        rival_share=0.0,
+        rival=None,
+    )
+    assert RF._at_grid_edge(seed, 0.5)  # ... makes an ordinary answer at_grid_edge
+    fallback = dataclasses.replace(seed, grid_starts=((0.5, np.zeros((2, 2))),))
+    assert not RF._at_grid_edge(fallback, 0.5)  # far inside the range, whatever the best
+    assert RF._at_grid_edge(fallback, 1.95)  # within the last step
+    assert RF._at_grid_edge(fallback, 2.05)  # beyond it: the wire may sag more
+    assert not RF._at_grid_edge(dataclasses.replace(seed, grid_best=3), 1.95)
