@@ -1750,7 +1750,7 @@ def fit_refine(
     seed = _coarse_seed(p, grid_ratio)  # 1-3: coarse seed and a distinct coarse rival
     reach = max(HYP_REACH_MIN_PX, 4.0 * coarse_factor(*gray.shape[::-1]))
     fine, tiles, hyps, choice, around = _judge(p, seed, reach)  # 4-6
-    # 7. A first pass that found no wire near the isotropic grid's choice may
+    # 8. A first pass that found no wire near the isotropic grid's choice may
     # have been led off by texture: a deep curve through a cumulus or hazy
     # sky collects the isotropic map's answer to texture of every orientation
     # (family 2 seed 30 #5, #12, #77: the grid's best 300-380 px off a faint
