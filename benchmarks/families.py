@@ -34,13 +34,15 @@ Run: `python benchmarks/families.py [--family 1|2|both] [--n 120] [--seed S]
 named `families..._quick.*` (not committed). `--noisy` perturbs clicks and
 ranges by the record's stated sigmas (seeded per scene) and keeps the stated
 sigmas. `--only 2:5,1:48` reruns single scenes, prints them and writes their
-pictures (the result files are left alone).
+pictures (the result files are left alone); with `--only-json FILE` it also
+writes their rows to FILE (a variant's rows for the scenes it can change).
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import math
 import sys
 import time
@@ -52,7 +54,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import broad_set as bs  # noqa: E402  (shared geometry, diagnosis and picture helpers)
-from _common import RESULTS, hypothesis_rows, scalars, write_results  # noqa: E402
+from _common import RESULTS, _default, hypothesis_rows, scalars, write_results  # noqa: E402
 from paper_tables import library_line, library_state  # noqa: E402
 
 import sagjax  # noqa: E402
@@ -485,6 +487,13 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--only", default="", help="F:I,F:I (family:index): rerun those scenes and print them"
     )
+    ap.add_argument(
+        "--only-json",
+        type=Path,
+        default=None,
+        help="with --only: also write those scenes' rows (as in the full run's JSON) to this file, "
+        "to substitute for a full run's rows where a variant changes only them",
+    )
     args = ap.parse_args(argv)
     if args.quick:
         args.n = 12
@@ -492,10 +501,19 @@ def main(argv=None) -> int:
     name = result_name(args)
     fail_dir = RESULTS / f"{name}.failures"
     if args.only:  # single scenes: print them, write their pictures, leave the result files
+        rows = []
+        fingerprint = sources_hash() | library_state()
         for item in args.only.split(","):
             fam, i = (int(x) for x in item.split(":"))
             spec = specs_of(fam, i + 1, args.seed)[i]
-            print(_line(run_scene(fam, i, spec, args.seed, args.noisy, fail_dir)), flush=True)
+            rows.append(run_scene(fam, i, spec, args.seed, args.noisy, fail_dir))
+            print(_line(rows[-1]), flush=True)
+        if args.only_json is not None:
+            data = {"args": vars(args) | {"only_json": str(args.only_json)}, "library": fingerprint}
+            args.only_json.write_text(
+                json.dumps(data | {"scenes": rows}, indent=1, default=_default)
+            )
+            print(f"wrote {args.only_json}")
         return 0
     fail_dir.mkdir(parents=True, exist_ok=True)
     for old in fail_dir.glob("*.png"):  # pictures of an earlier run would mislead
