@@ -1744,7 +1744,8 @@ def fit_refine(
 ) -> RefineFit:
     """Coarse-to-fine fit with conductor hypotheses (module docstring), in
     the stages below: seed, full-resolution maps, hypotheses, choice,
-    surroundings, and a second pass after a refusal for want of a wire.
+    surroundings; after a refusal for want of a wire a second pass, and
+    then a fallback that answers only when it can.
     Call inside `jax.enable_x64(True)`."""
     p = _problem(gray, camera, ends_px, ranges_m, model, click_sigma_px, roll_deg, pitch_deg)
     seed = _coarse_seed(p, grid_ratio)  # 1-3: coarse seed and a distinct coarse rival
@@ -1781,14 +1782,14 @@ def fit_refine(
         known = _seed_starts(seed) + [(h.k, h.ends_px) for h in earlier]
         fallback = _grid_starts(p, seed, known)
     if fallback is not None:
-        out = _judge(p, fallback, reach)
-        f_choice = out[3]
-        if f_choice.status == R.OK and _new_curve(out[2][f_choice.index], earlier):
-            previous = {"status": choice.status, "reason": choice.reason}
-            detail = f_choice.detail | {"grid_fallback": previous}
+        f_fine, f_tiles, f_hyps, f_choice, f_around = _judge(p, fallback, reach)
+        if f_choice.status == R.OK and _new_curve(f_hyps[f_choice.index], earlier):
+            detail = f_choice.detail | {
+                "grid_fallback": {"status": choice.status, "reason": choice.reason}
+            }
             if "first_pass" in choice.detail:
                 detail["first_pass"] = choice.detail["first_pass"]
-            seed, (fine, tiles, hyps, _, around) = fallback, out
+            seed, fine, tiles, hyps, around = fallback, f_fine, f_tiles, f_hyps, f_around
             choice = dataclasses.replace(f_choice, detail=detail)
     return _refine_fit(p, seed, fine, tiles, hyps, choice, around)
 
