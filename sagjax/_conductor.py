@@ -398,11 +398,16 @@ def distinct(hyps: list[Hypothesis], same_widths: float = 0.5) -> list[Hypothesi
     order = sorted(range(len(hyps)), key=lambda i: (round(hyps[i].end_chi2, 6), -hyps[i].fitness))
     kept: list[Hypothesis] = []
     for i in order:
-        h = hyps[i]
-        w = max(h.stations.lsf_std_px, 0.5)
-        if all(curves_apart_px(h.curve_px, g.curve_px) > same_widths * w for g in kept):
-            kept.append(h)
+        if apart_from_all(hyps[i], kept, same_widths):
+            kept.append(hyps[i])
     return kept
+
+
+def apart_from_all(h: Hypothesis, others: list[Hypothesis], same_widths: float = 0.5) -> bool:
+    """h's curve is none of `others`': farther than `same_widths` of h's
+    ridge widths RMS from each (`distinct`'s criterion)."""
+    w = max(h.stations.lsf_std_px, 0.5)
+    return all(curves_apart_px(h.curve_px, g.curve_px) > same_widths * w for g in others)
 
 
 def segment_runs(mask: np.ndarray) -> list[tuple[float, float]]:

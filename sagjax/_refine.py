@@ -76,6 +76,7 @@ from ._conductor import (
     MIN_SUPPORT,
     WIRE_POINT_WINDOW_PX,
     Hypothesis,
+    apart_from_all,
     beside_within_noise,
     choose,
     close_line_offsets,
@@ -1271,6 +1272,14 @@ class _Seed:
     grid_starts: tuple = ()
 
 
+def _seed_starts(seed: _Seed) -> list[tuple]:
+    """Every (k, ends) start of `seed`: the seed, its rival, the oriented
+    start and the grid starts."""
+    out = [(seed.k, seed.ends_px)] + ([seed.rival] if seed.rival is not None else [])
+    out += [seed.oriented] if seed.oriented is not None else []
+    return out + list(seed.grid_starts)
+
+
 def _coarse_apart(a: np.ndarray, b: np.ndarray, f: float) -> bool:
     """Two coarse curves (same samples) are distinct starts: more than 2
     reduced px apart RMS (`f` full px per reduced px)."""
@@ -1383,8 +1392,7 @@ def _oriented_start(p: _Problem, seed: _Seed, hyps) -> _Seed | None:
     ori = p.bfgs(coarse, seed.grid_k[best], clicked, n_coarse, COARSE_SIGMA_PX * f)
     p.lap("oriented_start", t0)
     start = (float(ori.k), np.asarray(ori.ends_px))
-    known = [(seed.k, seed.ends_px)] + ([seed.rival] if seed.rival is not None else [])
-    known += [(h.k, h.ends_px) for h in hyps]
+    known = _seed_starts(seed) + [(h.k, h.ends_px) for h in hyps]
     co = p.curve(*start, n_coarse)
     if all(_coarse_apart(co, p.curve(k, e, n_coarse), f) for k, e in known):
         return dataclasses.replace(seed, oriented=start, grid_fitness=J_or, grid_best=best)
@@ -1441,21 +1449,6 @@ def _grid_starts(p: _Problem, seed: _Seed, known) -> _Seed | None:
                     break
     p.lap("grid_starts", t0)
     return dataclasses.replace(seed, grid_starts=tuple(starts)) if starts else None
-
-
-def _seed_starts(seed: _Seed) -> list[tuple]:
-    """Every (k, ends) start of `seed`: the seed, its rival, the oriented
-    start and the grid starts."""
-    out = [(seed.k, seed.ends_px)] + ([seed.rival] if seed.rival is not None else [])
-    out += [seed.oriented] if seed.oriented is not None else []
-    return out + list(seed.grid_starts)
-
-
-def _new_curve(win: Hypothesis, earlier: list[Hypothesis]) -> bool:
-    """`win` is none of the `earlier` hypotheses' curves (`distinct`'s
-    criterion: more than 0.5 line-spread widths RMS from each)."""
-    w = max(win.stations.lsf_std_px, 0.5)
-    return all(curves_apart_px(win.curve_px, h.curve_px) > 0.5 * w for h in earlier)
 
 
 def _fine_maps(p: _Problem, curves_px: list[np.ndarray], reach_px: float):
@@ -1783,7 +1776,7 @@ def fit_refine(
         fallback = _grid_starts(p, seed, known)
     if fallback is not None:
         f_fine, f_tiles, f_hyps, f_choice, f_around = _judge(p, fallback, reach)
-        if f_choice.status == R.OK and _new_curve(f_hyps[f_choice.index], earlier):
+        if f_choice.status == R.OK and apart_from_all(f_hyps[f_choice.index], earlier):
             detail = f_choice.detail | {
                 "grid_fallback": {"status": choice.status, "reason": choice.reason}
             }
@@ -1852,12 +1845,7 @@ def _fine_stage(p: _Problem, seed, reach: float):
     TiledMap, k, ends, and the oriented start and grid starts refined the
     same way)."""
     H, W = p.gray.shape
-    seed_curves = [p.curve(seed.k, seed.ends_px)]
-    if seed.rival is not None:
-        seed_curves.append(p.curve(*seed.rival))
-    if seed.oriented is not None:
-        seed_curves.append(p.curve(*seed.oriented))
-    seed_curves += [p.curve(k, e) for k, e in seed.grid_starts]
+    seed_curves = [p.curve(k, e) for k, e in _seed_starts(seed)]
     t0 = time.perf_counter()
     band_map = _fine_maps(p, seed_curves, reach)
     n_fine = n_samples_for(W, H, FINE_SPACING_PX)
